@@ -1,0 +1,126 @@
+//! Pieces shared by the subcommands: parameter flags, input loading,
+//! progress bars.
+
+use anyhow::Result;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use maght::Params;
+use nalgebra::{Quaternion, UnitQuaternion};
+use std::path::Path;
+
+/// How chatty the command line is.
+pub struct Ui {
+    /// Print nothing but errors.
+    pub quiet: bool,
+}
+
+impl Ui {
+    /// Prints a status line on stderr unless quiet.
+    pub fn info(&self, msg: impl AsRef<str>) {
+        if !self.quiet {
+            eprintln!("{}", msg.as_ref());
+        }
+    }
+
+    /// A progress bar on stderr, hidden when quiet or not a terminal.
+    pub fn progress(&self, len: u64, what: &str) -> ProgressBar {
+        if self.quiet {
+            return ProgressBar::hidden();
+        }
+        let bar = ProgressBar::new(len);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{msg} [{bar:30}] {pos}/{len} ({per_sec}, eta {eta})",
+            )
+            .expect("static template")
+            .progress_chars("=> "),
+        );
+        bar.set_message(what.to_string());
+        bar
+    }
+}
+
+/// The algorithm's parameters as flags, with the paper's defaults.
+#[derive(Args, Debug, Clone)]
+#[command(next_help_heading = "Algorithm parameters (paper defaults)")]
+pub struct ParamArgs {
+    /// Map lattice step and input down-sampling step λ (m).
+    #[arg(long, default_value_t = Params::default().lambda)]
+    pub lambda: f64,
+    /// r, metres per radian of yaw in the vote distance.
+    #[arg(long, default_value_t = Params::default().yaw_scale)]
+    pub yaw_scale: f64,
+    /// DBSCAN radius in the vote space [default: = lambda].
+    #[arg(long)]
+    pub eps: Option<f64>,
+    /// DBSCAN minimum points (the point itself included).
+    #[arg(long, default_value_t = Params::default().min_pts)]
+    pub min_pts: usize,
+    /// Adaptive matching radius factor α.
+    #[arg(long, default_value_t = Params::default().alpha)]
+    pub alpha: f64,
+    /// Largest matching radius in feature space δmax (µT).
+    #[arg(long, default_value_t = Params::default().delta_max)]
+    pub delta_max: f64,
+    /// Window length along the travelled path (m).
+    #[arg(long, default_value_t = Params::default().length)]
+    pub length: f64,
+    /// Path length between window starts (m).
+    #[arg(long, default_value_t = Params::default().stride)]
+    pub stride: f64,
+}
+
+impl ParamArgs {
+    /// The validated parameters.
+    pub fn params(&self) -> Result<Params> {
+        let p = Params {
+            lambda: self.lambda,
+            yaw_scale: self.yaw_scale,
+            eps: self.eps,
+            min_pts: self.min_pts,
+            alpha: self.alpha,
+            delta_max: self.delta_max,
+            length: self.length,
+            stride: self.stride,
+        };
+        p.validate()?;
+        Ok(p)
+    }
+}
+
+/// Parses `qx,qy,qz,qw` into a rotation.
+pub fn parse_quaternion(text: &str) -> Result<UnitQuaternion<f64>, String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|s| s.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("'{text}' is not four comma-separated numbers qx,qy,qz,qw"))?;
+    if v.len() != 4 || v.iter().any(|x| !x.is_finite()) {
+        return Err(format!("'{text}' is not four finite numbers qx,qy,qz,qw"));
+    }
+    let q = Quaternion::new(v[3], v[0], v[1], v[2]);
+    if q.norm() < 1e-6 {
+        return Err("the rotation quaternion is zero".into());
+    }
+    Ok(UnitQuaternion::from_quaternion(q))
+}
+
+/// Sets the number of worker threads for rayon (0: all cores).
+pub fn set_jobs(jobs: usize) -> Result<()> {
+    if jobs > 0 {
+        // Ignore the error raised when a pool already exists (tests calling twice).
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(jobs).build_global();
+    }
+    Ok(())
+}
+
+/// Writes a JSON value to a file, atomically.
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    maght::io::write_atomic(path, |w| {
+        w.write_all(text.as_bytes())
+            .and_then(|_| w.write_all(b"\n"))
+            .map_err(|e| maght::Error::io(path, e))
+    })?;
+    Ok(())
+}

@@ -1,0 +1,49 @@
+//! Subcommands of `maght`.
+
+mod eval;
+mod locate;
+mod common;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// maght: indoor place recognition from the magnetic field (Magnetic Hough Transform).
+#[derive(Parser)]
+#[command(name = "maght", version, about, long_about = None)]
+struct Cli {
+    /// Print nothing but errors.
+    #[arg(short, long, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Localize every window of a recording in a magnetic map.
+    Locate(locate::LocateArgs),
+    /// Score a results file against ground truth.
+    Eval(eval::EvalArgs),
+}
+
+/// Runs the command line and maps errors to exit codes: 2 for bad input
+/// (including usage errors, as clap does), 1 for anything else.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let ui = common::Ui { quiet: cli.quiet };
+    let result = match cli.command {
+        Command::Locate(args) => locate::run(args, &ui),
+        Command::Eval(args) => eval::run(args, &ui),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            let input = e
+                .chain()
+                .find_map(|c| c.downcast_ref::<maght::Error>())
+                .is_some_and(maght::Error::is_input_error);
+            ExitCode::from(if input { 2 } else { 1 })
+        }
+    }
+}

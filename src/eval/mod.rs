@@ -1,0 +1,266 @@
+//! Evaluation of results against ground truth, as the contract defines it.
+//!
+//! The true `T_wa` of a window is the 4-DoF least-squares alignment of the
+//! window's odometry positions to the ground-truth positions at the same
+//! timestamps (the odometry poses inside `[t_start, t_end]`, plus both ends).
+//! Errors are measured at the window's barycentre: the translation error is
+//! `|T̂(c) − T(c)|` for the odometry centroid `c`, which is the translation
+//! error in the paper's re-centred frame and does not grow with the distance
+//! between the window and the odometry's arbitrary origin. A window is
+//! correct when that error is below 1 m and its yaw error below 12°;
+//! precision = correct / found and recall = correct / windows inside the map.
+
+pub mod metrics;
+
+use crate::map::MagneticMap;
+use crate::trajectory::Trajectory;
+use crate::transform::{GravityTransform, angle_diff};
+use crate::io::results::ResultRow;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+pub use metrics::Stats;
+
+/// Thresholds and the definition of "inside the map".
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EvalOptions {
+    /// Largest translation error of a correct window (m). Contract: 1.
+    pub max_translation: f64,
+    /// Largest yaw error of a correct window (rad). Contract: 12°.
+    pub max_yaw: f64,
+    /// A ground-truth position is covered by the map when a node lies within
+    /// this distance (m).
+    pub inside_radius: f64,
+    /// A window is inside the map when at least this fraction of its
+    /// ground-truth positions is covered.
+    pub inside_fraction: f64,
+}
+
+impl Default for EvalOptions {
+    fn default() -> Self {
+        Self {
+            max_translation: 1.0,
+            max_yaw: 12f64.to_radians(),
+            inside_radius: 1.0,
+            inside_fraction: 0.5,
+        }
+    }
+}
+
+/// The evaluation of one window.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct WindowEval {
+    /// Window index.
+    pub window: usize,
+    /// Whether the localizer reported a pose.
+    pub found: bool,
+    /// Whether ground truth covers the window (otherwise it is not scored).
+    pub has_truth: bool,
+    /// Whether the window lies inside the map.
+    pub inside: bool,
+    /// Whether the reported pose is correct.
+    pub correct: bool,
+    /// Translation error at the window barycentre (m), when found.
+    pub translation_error: Option<f64>,
+    /// Absolute yaw error (rad), when found.
+    pub yaw_error: Option<f64>,
+    /// The true `T_wa`.
+    pub truth: Option<GravityTransform>,
+}
+
+/// The summary `maght eval` prints and writes as JSON.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalReport {
+    /// Windows in the results file.
+    pub windows: usize,
+    /// Windows covered by ground truth (the others are not scored).
+    pub evaluated: usize,
+    /// Evaluated windows inside the map.
+    pub inside: usize,
+    /// Evaluated windows with status `found`.
+    pub found: usize,
+    /// Found windows that are correct.
+    pub correct: usize,
+    /// Found windows that are wrong (false positives).
+    pub false_positives: usize,
+    /// Found windows outside the map (all of them false positives).
+    pub found_outside: usize,
+    /// correct / inside.
+    pub recall: f64,
+    /// correct / found.
+    pub precision: f64,
+    /// Translation error of correct windows (m).
+    pub translation: Stats,
+    /// Yaw error of correct windows (degrees).
+    pub yaw_deg: Stats,
+    /// Translation error of all found windows (m).
+    pub translation_all_found: Stats,
+    /// Yaw error of all found windows (degrees).
+    pub yaw_deg_all_found: Stats,
+    /// The options used.
+    pub options: EvalOptions,
+}
+
+/// The true `T_wa` of the window `[t_start, t_end]` and the odometry
+/// centroid, or `None` when ground truth does not cover it.
+pub fn true_transform(
+    odometry: &Trajectory,
+    ground_truth: &Trajectory,
+    t_start: f64,
+    t_end: f64,
+) -> Option<(GravityTransform, Vector3<f64>)> {
+    let mut times = vec![t_start];
+    times.extend(
+        odometry
+            .poses
+            .iter()
+            .map(|p| p.t)
+            .filter(|&t| t > t_start && t < t_end),
+    );
+    if t_end > t_start {
+        times.push(t_end);
+    }
+    let mut from = Vec::with_capacity(times.len());
+    let mut to = Vec::with_capacity(times.len());
+    for &t in &times {
+        let (Some(o), Some(g)) = (odometry.interpolate(t), ground_truth.interpolate(t)) else {
+            continue;
+        };
+        from.push(o.position);
+        to.push(g.position);
+    }
+    // Require ground truth over most of the window, not a sliver of it.
+    if from.len() < 2 || from.len() * 10 < times.len() * 9 {
+        return None;
+    }
+    let centroid = from.iter().sum::<Vector3<f64>>() / from.len() as f64;
+    Some((GravityTransform::align(&from, &to)?, centroid))
+}
+
+/// Evaluates results against ground truth. Without a map every evaluated
+/// window counts as inside.
+pub fn evaluate(
+    results: &[ResultRow],
+    odometry: &Trajectory,
+    ground_truth: &Trajectory,
+    map: Option<&MagneticMap>,
+    options: &EvalOptions,
+) -> (EvalReport, Vec<WindowEval>) {
+    let tree = map.map(|m| {
+        let pts: Vec<[f64; 3]> = m.positions.iter().map(|p| [p.x, p.y, p.z]).collect();
+        ImmutableKdTree::<f64, 3>::new_from_slice(&pts).expect("map size checked on read")
+    });
+    let r2 = options.inside_radius * options.inside_radius;
+    let evals: Vec<WindowEval> = results
+        .iter()
+        .map(|r| {
+            let truth = true_transform(odometry, ground_truth, r.t_start, r.t_end);
+            let inside = match (&tree, &truth) {
+                (_, None) => false,
+                (None, Some(_)) => true,
+                (Some(tree), Some(_)) => {
+                    let gt: Vec<Vector3<f64>> = ground_truth
+                        .poses
+                        .iter()
+                        .filter(|p| p.t >= r.t_start && p.t <= r.t_end)
+                        .map(|p| p.position)
+                        .collect();
+                    let covered = gt
+                        .iter()
+                        .filter(|p| {
+                            tree.query(&[p.x, p.y, p.z])
+                                .nearest_one::<SquaredEuclidean<f64>>()
+                                .execute()
+                                .distance
+                                <= r2
+                        })
+                        .count();
+                    !gt.is_empty() && covered as f64 >= options.inside_fraction * gt.len() as f64
+                }
+            };
+            let (mut te, mut ye, mut correct) = (None, None, false);
+            if let (Some(est), Some((t, c))) = (r.pose, truth) {
+                let e_t = (est.apply(c) - t.apply(c)).norm();
+                let e_y = angle_diff(est.yaw, t.yaw).abs();
+                correct = e_t < options.max_translation && e_y < options.max_yaw;
+                te = Some(e_t);
+                ye = Some(e_y);
+            }
+            WindowEval {
+                window: r.window,
+                found: r.pose.is_some(),
+                has_truth: truth.is_some(),
+                inside,
+                correct,
+                translation_error: te,
+                yaw_error: ye,
+                truth: truth.map(|(t, _)| t),
+            }
+        })
+        .collect();
+    (summarize(&evals, results.len(), options), evals)
+}
+
+/// The report over per-window evaluations.
+pub fn summarize(evals: &[WindowEval], windows: usize, options: &EvalOptions) -> EvalReport {
+    let scored: Vec<&WindowEval> = evals.iter().filter(|e| e.has_truth).collect();
+    let inside = scored.iter().filter(|e| e.inside).count();
+    let found = scored.iter().filter(|e| e.found).count();
+    let correct = scored.iter().filter(|e| e.correct).count();
+    let found_outside = scored.iter().filter(|e| e.found && !e.inside).count();
+    let pick = |only_correct: bool, f: &dyn Fn(&WindowEval) -> Option<f64>| -> Vec<f64> {
+        scored
+            .iter()
+            .filter(|e| e.found && (!only_correct || e.correct))
+            .filter_map(|e| f(e))
+            .collect()
+    };
+    let trans = |e: &WindowEval| e.translation_error;
+    let yaw = |e: &WindowEval| e.yaw_error.map(f64::to_degrees);
+    EvalReport {
+        windows,
+        evaluated: scored.len(),
+        inside,
+        found,
+        correct,
+        false_positives: found - correct,
+        found_outside,
+        recall: ratio(correct, inside),
+        precision: ratio(correct, found),
+        translation: Stats::of(&pick(true, &trans)),
+        yaw_deg: Stats::of(&pick(true, &yaw)),
+        translation_all_found: Stats::of(&pick(false, &trans)),
+        yaw_deg_all_found: Stats::of(&pick(false, &yaw)),
+        options: *options,
+    }
+}
+
+/// `a / b`, or 0 when `b` is 0 (no windows: nothing recalled, nothing precise).
+fn ratio(a: usize, b: usize) -> f64 {
+    if b == 0 { 0.0 } else { a as f64 / b as f64 }
+}
+
+impl EvalReport {
+    /// A human-readable table.
+    pub fn table(&self) -> String {
+        let mut s = String::new();
+        let line = |s: &mut String, k: &str, v: String| s.push_str(&format!("{k:<28}{v}\n"));
+        line(&mut s, "windows", self.windows.to_string());
+        line(&mut s, "evaluated (ground truth)", self.evaluated.to_string());
+        line(&mut s, "inside map", self.inside.to_string());
+        line(&mut s, "found", self.found.to_string());
+        line(&mut s, "correct", self.correct.to_string());
+        line(&mut s, "false positives", self.false_positives.to_string());
+        line(&mut s, "recall", format!("{:.4}", self.recall));
+        line(&mut s, "precision", format!("{:.4}", self.precision));
+        s.push_str("\nerrors of correct windows   median     mean     rmse      std      max\n");
+        for (name, st) in [("translation (m)", &self.translation), ("yaw (deg)", &self.yaw_deg)] {
+            s.push_str(&format!(
+                "  {name:<26}{:>6.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}\n",
+                st.median, st.mean, st.rmse, st.std, st.max
+            ));
+        }
+        s
+    }
+}

@@ -1,0 +1,194 @@
+//! File formats of the contract (`shared/spec/formats.md`): the map CSV, TUM
+//! trajectories, the magnetometer CSV and the results CSV.
+//!
+//! Tokenising is done by the `csv` crate; this module adds what the crate
+//! does not know: the exact headers, finite numbers, monotonic timestamps and
+//! error messages that name the file, the line and the field.
+
+pub mod map_csv;
+pub mod mag_csv;
+pub mod results;
+pub mod tum;
+
+use crate::error::{Error, Result};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// One numeric data row of a table, with the 1-based line it came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NumericRow {
+    /// 1-based line number in the file.
+    pub line: u64,
+    /// The row's values, in column order.
+    pub values: Vec<f64>,
+}
+
+/// How a numeric table file is laid out.
+pub(crate) struct TableFormat<'a> {
+    /// Field delimiter.
+    pub delimiter: u8,
+    /// Required leading header columns, or `None` for a headerless file.
+    pub header: Option<&'a [&'a str]>,
+    /// Column names used in error messages (and the required header).
+    pub columns: &'a [&'a str],
+    /// Optional trailing columns that are parsed when present.
+    pub optional: &'a [&'a str],
+    /// Whether lines starting with `#` are comments.
+    pub comments: bool,
+}
+
+/// Opens a file for reading, with the path in the error.
+pub(crate) fn open(path: &Path) -> Result<File> {
+    File::open(path).map_err(|e| Error::io(path, e))
+}
+
+/// Parses one field as a finite number; the error names file, line and field.
+pub(crate) fn parse_number(path: &Path, line: u64, column: &str, text: &str) -> Result<f64> {
+    let text = text.trim();
+    if text.is_empty() {
+        return Err(Error::parse(path, line, format!("field '{column}' is empty")));
+    }
+    let value: f64 = text.parse().map_err(|_| {
+        Error::parse(path, line, format!("field '{column}': '{text}' is not a number"))
+    })?;
+    if !value.is_finite() {
+        return Err(Error::parse(
+            path,
+            line,
+            format!("field '{column}': '{text}' is not a finite number"),
+        ));
+    }
+    Ok(value)
+}
+
+/// Reads a whole numeric table. Returns the rows and the names of the
+/// optional columns present (in order).
+pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<NumericRow>, usize)> {
+    let file = open(path)?;
+    let mut reader = csv::ReaderBuilder::new()
+        .delimiter(format.delimiter)
+        .has_headers(false)
+        .flexible(true)
+        .comment(format.comments.then_some(b'#'))
+        .from_reader(std::io::BufReader::new(file));
+
+    let mut records = reader.records();
+    let mut optional_present = 0;
+    if let Some(header) = format.header {
+        let first = match records.next() {
+            None => return Err(Error::input(path, "empty file (no header line)")),
+            Some(r) => r.map_err(|e| csv_error(path, e))?,
+        };
+        let line = first.position().map_or(1, |p| p.line());
+        let names: Vec<&str> = first.iter().map(str::trim).collect();
+        if names.len() < header.len() || names[..header.len()] != *header {
+            return Err(Error::parse(
+                path,
+                line,
+                format!(
+                    "wrong header '{}': expected '{}'",
+                    first.iter().collect::<Vec<_>>().join(","),
+                    header.join(",")
+                ),
+            ));
+        }
+        // Optional columns are recognised by name, in order, right after the
+        // required ones; unknown extra columns are allowed and ignored.
+        for (name, want) in names[header.len()..].iter().zip(format.optional) {
+            if name == want {
+                optional_present += 1;
+            } else {
+                break;
+            }
+        }
+    }
+
+    let wanted = format.columns.len() + optional_present;
+    let mut rows = Vec::new();
+    for record in records {
+        let record = record.map_err(|e| csv_error(path, e))?;
+        let line = record.position().map_or(0, |p| p.line());
+        // A fully blank line (e.g. a trailing newline pair) is skipped.
+        if record.len() == 1 && record[0].trim().is_empty() {
+            continue;
+        }
+        if record.len() < format.columns.len() {
+            return Err(Error::parse(
+                path,
+                line,
+                format!(
+                    "expected {} fields ({}), found {}",
+                    format.columns.len(),
+                    format.columns.join(","),
+                    record.len()
+                ),
+            ));
+        }
+        let mut values = Vec::with_capacity(wanted);
+        for (i, name) in format.columns.iter().chain(format.optional).take(wanted).enumerate() {
+            let text = record.get(i).unwrap_or("");
+            values.push(parse_number(path, line, name, text)?);
+        }
+        rows.push(NumericRow { line, values });
+    }
+    Ok((rows, optional_present))
+}
+
+fn csv_error(path: &Path, e: csv::Error) -> Error {
+    let line = e.position().map_or(0, |p| p.line());
+    match e.into_kind() {
+        csv::ErrorKind::Io(io) => Error::io(path, io),
+        csv::ErrorKind::Utf8 { err, .. } => Error::parse(path, line, format!("not UTF-8 text: {err}")),
+        other => Error::parse(path, line, format!("{other:?}")),
+    }
+}
+
+/// Checks that timestamps (first column) strictly increase.
+pub(crate) fn check_increasing_time(path: &Path, rows: &[NumericRow]) -> Result<()> {
+    for pair in rows.windows(2) {
+        if pair[1].values[0] <= pair[0].values[0] {
+            return Err(Error::parse(
+                path,
+                pair[1].line,
+                format!(
+                    "timestamp {} is not after the previous one ({}, line {}): timestamps must strictly increase",
+                    pair[1].values[0], pair[0].values[0], pair[0].line
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Writes a file atomically: the content goes to a temporary file in the same
+/// folder which is renamed over `path` only once everything is written, so a
+/// failed or interrupted run never leaves a partial file behind.
+pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    let result = (|| {
+        let file = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        let mut w = BufWriter::new(file);
+        write(&mut w)?;
+        let file = w.into_inner().map_err(|e| Error::io(&tmp, e.into_error()))?;
+        file.sync_all().map_err(|e| Error::io(&tmp, e))?;
+        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Maps a `std::io::Error` during writing to an [`Error::Io`] on `path`.
+pub(crate) fn write_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
+    move |e| Error::io(path, e)
+}

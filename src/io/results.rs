@@ -1,0 +1,151 @@
+//! The results CSV: header `window,t_start,t_end,status,x,y,z,yaw` followed
+//! by diagnostic columns, one line per window in window order.
+
+use super::{open, parse_number, write_err};
+use crate::error::{Error, Result};
+use crate::localizer::WindowResult;
+use crate::trajectory::StampedPose;
+use crate::transform::GravityTransform;
+use std::io::Write;
+use std::path::Path;
+
+/// The contract's required columns.
+pub const REQUIRED: &[&str] = &["window", "t_start", "t_end", "status", "x", "y", "z", "yaw"];
+
+/// The diagnostic columns maght adds after the required ones.
+pub const EXTRA: &[&str] = &["samples", "votes", "cluster_size", "runner_up"];
+
+/// One line of a results file, as `eval` reads it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ResultRow {
+    /// Window index k.
+    pub window: usize,
+    /// First magnetometer timestamp of the window.
+    pub t_start: f64,
+    /// Last magnetometer timestamp of the window.
+    pub t_end: f64,
+    /// `T_wa` when found.
+    pub pose: Option<GravityTransform>,
+}
+
+impl From<&WindowResult> for ResultRow {
+    fn from(r: &WindowResult) -> Self {
+        ResultRow {
+            window: r.window,
+            t_start: r.t_start,
+            t_end: r.t_end,
+            pose: r.pose,
+        }
+    }
+}
+
+/// Writes the results CSV atomically.
+pub fn write_results(path: &Path, results: &[WindowResult]) -> Result<()> {
+    super::write_atomic(path, |w| {
+        write_header(w).map_err(write_err(path))?;
+        for r in results {
+            write_row(w, r).map_err(write_err(path))?;
+        }
+        Ok(())
+    })
+}
+
+/// Writes the header line.
+pub fn write_header(w: &mut dyn Write) -> std::io::Result<()> {
+    writeln!(w, "{},{}", REQUIRED.join(","), EXTRA.join(","))
+}
+
+/// Writes one result line. Numbers have fixed decimals (µm, µrad) so that
+/// the same result always prints the same text.
+pub fn write_row(w: &mut dyn Write, r: &WindowResult) -> std::io::Result<()> {
+    write!(w, "{},{},{},", r.window, r.t_start, r.t_end)?;
+    match &r.pose {
+        Some(p) => write!(w, "found,{:.6},{:.6},{:.6},{:.6}", p.x, p.y, p.z, p.yaw)?,
+        None => write!(w, "none,,,,")?,
+    }
+    writeln!(w, ",{},{},{},{}", r.samples, r.votes, r.cluster_size, r.runner_up)
+}
+
+/// Reads a results CSV (extra columns are ignored).
+pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(std::io::BufReader::new(open(path)?));
+    let mut records = reader.records();
+    let header = match records.next() {
+        None => return Err(Error::input(path, "empty file (no header line)")),
+        Some(r) => r.map_err(|e| Error::parse(path, 1, e.to_string()))?,
+    };
+    let names: Vec<&str> = header.iter().map(str::trim).collect();
+    if names.len() < REQUIRED.len() || names[..REQUIRED.len()] != *REQUIRED {
+        return Err(Error::parse(
+            path,
+            1,
+            format!("wrong header: expected it to start with '{}'", REQUIRED.join(",")),
+        ));
+    }
+    let mut rows = Vec::new();
+    for record in records {
+        let record = record.map_err(|e| {
+            let line = e.position().map_or(0, |p| p.line());
+            Error::parse(path, line, e.to_string())
+        })?;
+        let line = record.position().map_or(0, |p| p.line());
+        if record.len() < REQUIRED.len() {
+            return Err(Error::parse(
+                path,
+                line,
+                format!("expected at least {} fields, found {}", REQUIRED.len(), record.len()),
+            ));
+        }
+        let window = record[0].trim().parse::<usize>().map_err(|_| {
+            Error::parse(path, line, format!("field 'window': '{}' is not an index", &record[0]))
+        })?;
+        let t_start = parse_number(path, line, "t_start", &record[1])?;
+        let t_end = parse_number(path, line, "t_end", &record[2])?;
+        let pose = match record[3].trim() {
+            "found" => {
+                let v: Vec<f64> = (4..8)
+                    .map(|i| parse_number(path, line, REQUIRED[i], &record[i]))
+                    .collect::<Result<_>>()?;
+                Some(GravityTransform::new(v[0], v[1], v[2], v[3]))
+            }
+            "none" => None,
+            other => {
+                return Err(Error::parse(
+                    path,
+                    line,
+                    format!("field 'status': '{other}' is neither 'found' nor 'none'"),
+                ));
+            }
+        };
+        rows.push(ResultRow {
+            window,
+            t_start,
+            t_end,
+            pose,
+        });
+    }
+    Ok(rows)
+}
+
+/// The poses in `w` of the body at each found window's first sample, for
+/// `--tum-out`: `T_wa` applied to the odometry pose at `t_start`.
+pub fn found_poses_in_map(
+    results: &[WindowResult],
+    odometry: &crate::trajectory::Trajectory,
+) -> Vec<StampedPose> {
+    results
+        .iter()
+        .filter_map(|r| {
+            let map_from_odom = r.pose?;
+            let body = odometry.interpolate(r.t_start)?;
+            Some(StampedPose {
+                t: r.t_start,
+                position: map_from_odom.apply(body.position),
+                rotation: map_from_odom.rotation() * body.rotation,
+            })
+        })
+        .collect()
+}

@@ -1,0 +1,42 @@
+//! # maght — the Magnetic Hough Transform for indoor place recognition
+//!
+//! Given a magnetic map (field vectors on a lattice in a gravity frame `w`)
+//! and recordings (odometry poses in their own gravity frame `a` plus
+//! magnetometer samples), maght finds for every input trajectory (a window
+//! of a recording) the 4-DoF transform `T_wa = (x, y, z, yaw)`, or reports
+//! that it found none. The algorithm is MagHT (Abdul Raouf et al.), whose
+//! steps give the modules their names:
+//!
+//! - [`recording`]: odometry interpolation, gravity-frame fields, smoothing,
+//!   spatial down-sampling and windows;
+//! - [`features`]: yaw-invariant features `(|m_xy|, m_z)`, adaptive matching
+//!   radius, k-d tree range search;
+//! - [`vote`]: one pose vote per matched pair;
+//! - [`cluster`]: DBSCAN on the votes mapped into R⁵;
+//! - [`estimate`]: the centroid of the largest cluster;
+//! - [`localizer`]: all of the above for batches of windows.
+//!
+//! File formats are in [`io`], evaluation in [`eval`].
+
+pub mod cluster;
+pub mod error;
+pub mod estimate;
+pub mod eval;
+pub mod features;
+pub mod fixtures;
+pub mod io;
+pub mod layout;
+pub mod localizer;
+pub mod map;
+pub mod params;
+pub mod recording;
+pub mod sim;
+pub mod trajectory;
+pub mod transform;
+pub mod vote;
+
+pub use error::{Error, Result};
+pub use localizer::{Backend, Localizer, PreparedWindow, WindowResult};
+pub use map::MagneticMap;
+pub use params::Params;
+pub use transform::GravityTransform;

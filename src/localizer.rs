@@ -1,0 +1,288 @@
+//! The MagHT localizer: matching, voting, clustering and estimation for each
+//! window, on the CPU reference backend (the GPU backend lives in `gpu/`).
+
+use crate::cluster::{DbscanParams, dbscan};
+use crate::error::{Error, Result};
+use crate::estimate::{ClusterEstimate, estimate};
+use crate::features::{FeatureIndex, adaptive_radius, feature, heading};
+use crate::layout::{MapNode, Sample, Vote};
+use crate::map::MagneticMap;
+use crate::params::Params;
+use crate::recording::Window;
+use crate::transform::GravityTransform;
+use crate::vote::cast_votes;
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+/// Fewest measurements a window needs: the adaptive radius needs a neighbour.
+pub const MIN_WINDOW_MEASUREMENTS: usize = 2;
+
+/// A window turned into matchable samples (features, headings, δ).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreparedWindow {
+    /// Window index k.
+    pub index: usize,
+    /// Timestamp of the first magnetometer sample.
+    pub t_start: f64,
+    /// Timestamp of the last magnetometer sample.
+    pub t_end: f64,
+    /// The window's barycentre in `a` (origin of the sample positions).
+    pub origin: Vector3<f64>,
+    /// The samples; empty when the window has too few measurements.
+    pub samples: Vec<Sample>,
+}
+
+/// The outcome for one window, in the contract's terms.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowResult {
+    /// Window index k.
+    pub window: usize,
+    /// Timestamp of the first magnetometer sample.
+    pub t_start: f64,
+    /// Timestamp of the last magnetometer sample.
+    pub t_end: f64,
+    /// `T_wa` relative to the original odometry frame, or `None`.
+    pub pose: Option<GravityTransform>,
+    /// Number of measurements used.
+    pub samples: usize,
+    /// Number of votes cast.
+    pub votes: usize,
+    /// Votes in the selected cluster (0 when none).
+    pub cluster_size: usize,
+    /// Votes in the second largest cluster (0 when none).
+    pub runner_up: usize,
+}
+
+/// Which implementation runs the localizer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// The CPU reference path (all cores).
+    Cpu,
+    /// The GPU batch path (wgpu compute shaders).
+    Gpu,
+    /// The GPU when an adapter exists, otherwise the CPU.
+    #[default]
+    Auto,
+}
+
+/// The map prepared for localization: nodes in GPU layout, their feature
+/// index, and the parameters.
+pub struct Localizer {
+    params: Params,
+    /// Node positions are stored relative to this point (see [`MapNode`]).
+    origin: Vector3<f64>,
+    nodes: Vec<MapNode>,
+    index: FeatureIndex,
+}
+
+/// Reusable buffers for one thread.
+#[derive(Default)]
+struct Scratch {
+    offsets: Vec<u32>,
+    matched: Vec<u32>,
+    votes: Vec<Vote>,
+}
+
+impl Localizer {
+    /// Prepares `map` for localization. Nodes whose field is vertical have no
+    /// heading and cannot vote; they are left out.
+    pub fn new(map: &MagneticMap, params: &Params) -> Result<Localizer> {
+        params.validate()?;
+        let (lo, hi) = map
+            .bounds()
+            .ok_or_else(|| Error::Param("the map has no nodes".into()))?;
+        if map.len() >= u32::MAX as usize {
+            return Err(Error::Param("maps are limited to 2^32 - 1 nodes".into()));
+        }
+        // Rounded so that map-local coordinates are easy to read when debugging.
+        let origin = ((lo + hi) / 2.0).map(|v| v.round());
+        let nodes: Vec<MapNode> = map
+            .positions
+            .iter()
+            .zip(&map.fields)
+            .filter_map(|(p, m)| {
+                let h = heading(m)?;
+                let f = feature(m);
+                let p = p - origin;
+                Some(MapNode {
+                    px: p.x as f32,
+                    py: p.y as f32,
+                    pz: p.z as f32,
+                    hx: h[0] as f32,
+                    hy: h[1] as f32,
+                    fxy: f[0] as f32,
+                    fz: f[1] as f32,
+                    pad: 0.0,
+                })
+            })
+            .collect();
+        let index = FeatureIndex::build(&nodes);
+        Ok(Localizer {
+            params: *params,
+            origin,
+            nodes,
+            index,
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// The map nodes in GPU layout.
+    pub fn nodes(&self) -> &[MapNode] {
+        &self.nodes
+    }
+
+    /// The point the node positions are relative to.
+    pub fn origin(&self) -> Vector3<f64> {
+        self.origin
+    }
+
+    /// The feature index over the nodes.
+    pub fn index(&self) -> &FeatureIndex {
+        &self.index
+    }
+
+    /// The DBSCAN parameters derived from [`Params`].
+    pub fn dbscan_params(&self) -> DbscanParams {
+        DbscanParams {
+            eps: self.params.eps(),
+            min_pts: self.params.min_pts,
+            yaw_scale: self.params.yaw_scale,
+        }
+    }
+
+    /// Turns a window's measurements into samples: features, headings and the
+    /// adaptive matching radius. A window with fewer than
+    /// [`MIN_WINDOW_MEASUREMENTS`] measurements gets no samples (and will be
+    /// `none`). Measurements with a vertical field have no heading and are
+    /// dropped after δ is computed over the full sequence.
+    pub fn prepare(&self, window: &Window) -> PreparedWindow {
+        let fields: Vec<Vector3<f64>> = window.measurements.iter().map(|m| m.field).collect();
+        let samples = if fields.len() < MIN_WINDOW_MEASUREMENTS {
+            Vec::new()
+        } else {
+            let delta = adaptive_radius(&fields, self.params.alpha, self.params.delta_max);
+            window
+                .measurements
+                .iter()
+                .zip(delta)
+                .filter_map(|(m, d)| {
+                    let h = heading(&m.field)?;
+                    let f = feature(&m.field);
+                    Some(Sample {
+                        px: m.position.x as f32,
+                        py: m.position.y as f32,
+                        pz: m.position.z as f32,
+                        hx: h[0] as f32,
+                        hy: h[1] as f32,
+                        fxy: f[0] as f32,
+                        fz: f[1] as f32,
+                        delta: d as f32,
+                    })
+                })
+                .collect()
+        };
+        PreparedWindow {
+            index: window.index,
+            t_start: window.t_start,
+            t_end: window.t_end,
+            origin: window.origin,
+            samples,
+        }
+    }
+
+    /// All votes of a prepared window, in canonical order.
+    pub fn votes(&self, window: &PreparedWindow) -> Vec<Vote> {
+        let mut scratch = Scratch::default();
+        self.cast(window, &mut scratch);
+        scratch.votes
+    }
+
+    fn cast(&self, window: &PreparedWindow, scratch: &mut Scratch) {
+        scratch.offsets.clear();
+        scratch.matched.clear();
+        scratch.votes.clear();
+        scratch.offsets.push(0);
+        for s in &window.samples {
+            self.index.matches(s, &self.nodes, &mut scratch.matched);
+            scratch.offsets.push(scratch.matched.len() as u32);
+        }
+        cast_votes(
+            &window.samples,
+            &self.nodes,
+            &scratch.offsets,
+            &scratch.matched,
+            &mut scratch.votes,
+        );
+    }
+
+    /// Localizes one window on the CPU.
+    pub fn locate(&self, window: &Window) -> WindowResult {
+        self.locate_prepared(&self.prepare(window), &mut Scratch::default())
+    }
+
+    fn locate_prepared(&self, window: &PreparedWindow, scratch: &mut Scratch) -> WindowResult {
+        self.cast(window, scratch);
+        let clustering = dbscan(&scratch.votes, &self.dbscan_params());
+        let est = estimate(&scratch.votes, &clustering);
+        self.finish(window, scratch.votes.len(), est)
+    }
+
+    /// Localizes many prepared windows on all cores (rayon); the output is in
+    /// window order and independent of the number of threads.
+    pub fn locate_batch(&self, windows: &[PreparedWindow]) -> Vec<WindowResult> {
+        windows
+            .par_iter()
+            .map_init(Scratch::default, |scratch, w| self.locate_prepared(w, scratch))
+            .collect()
+    }
+
+    /// Turns a cluster estimate, made in the map-origin frame from samples
+    /// relative to the window barycentre, into `T_wa` for the original `a`:
+    /// `T_wa = T_w,origin · T̂ · T_barycentre,a`.
+    pub fn finish(
+        &self,
+        window: &PreparedWindow,
+        votes: usize,
+        est: Option<ClusterEstimate>,
+    ) -> WindowResult {
+        let pose = est.map(|e| {
+            let map_from_local = GravityTransform::from_translation(self.origin);
+            let centred_from_a = GravityTransform::from_translation(-window.origin);
+            map_from_local.compose(&e.transform).compose(&centred_from_a)
+        });
+        WindowResult {
+            window: window.index,
+            t_start: window.t_start,
+            t_end: window.t_end,
+            pose,
+            samples: window.samples.len(),
+            votes,
+            cluster_size: est.map_or(0, |e| e.size),
+            runner_up: est.map_or(0, |e| e.runner_up),
+        }
+    }
+}
+
+/// Anything that localizes batches of prepared windows: the CPU
+/// [`Localizer`] and the GPU backend. Results come in window order.
+pub trait BatchLocalizer: Send + Sync {
+    /// Localizes the windows, returning one result per window, in order.
+    fn locate_batch(&self, windows: &[PreparedWindow]) -> Result<Vec<WindowResult>>;
+    /// A one-line description of the backend (e.g. the adapter's name).
+    fn describe(&self) -> String;
+}
+
+impl BatchLocalizer for Localizer {
+    fn locate_batch(&self, windows: &[PreparedWindow]) -> Result<Vec<WindowResult>> {
+        Ok(Localizer::locate_batch(self, windows))
+    }
+
+    fn describe(&self) -> String {
+        format!("cpu ({} threads)", rayon::current_num_threads())
+    }
+}

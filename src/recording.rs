@@ -1,0 +1,319 @@
+//! From a recording (odometry + magnetometer) to input trajectories
+//! ("windows"), as in the paper's section IV-B "Input trajectories
+//! preprocessing" and the contract's "Windows".
+//!
+//! 1. Each magnetometer sample inside the odometry's time span gets the
+//!    odometry pose interpolated at its timestamp (linear in position, slerp
+//!    in rotation); its field is rotated from the body frame into the gravity
+//!    frame `a`. Samples outside the span are dropped.
+//! 2. The travelled path length `s` of the odometry is accumulated sample to
+//!    sample.
+//! 3. Smoothing and spatial down-sampling at λ, in one step: the path is cut
+//!    into bins `[jλ, (j+1)λ)` of path length, and each non-empty bin gives one
+//!    measurement, the mean position and mean field of its samples (a box
+//!    filter of width λ along the path, evaluated every λ). Spatial rather
+//!    than temporal sampling keeps a standing carrier from piling up votes.
+//! 4. Window k covers the samples whose path length lies in
+//!    `[k·stride, k·stride + length]`; its measurements are the bins that lie
+//!    entirely inside that interval. Only full-length windows are made.
+//! 5. The window's origin is moved to the barycentre of its measurements, to
+//!    reduce the lever-arm effect of yaw errors on the votes.
+
+use crate::error::{Error, Result};
+use crate::params::Params;
+use crate::trajectory::Trajectory;
+use nalgebra::{UnitQuaternion, Vector3};
+use std::path::{Path, PathBuf};
+
+/// One magnetometer sample in the body frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MagSample {
+    /// Timestamp (s), same clock as the odometry.
+    pub t: f64,
+    /// Calibrated field in the body frame (µT).
+    pub field: Vector3<f64>,
+}
+
+/// A magnetometer sample placed in the odometry's gravity frame `a`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlacedSample {
+    /// Timestamp (s).
+    pub t: f64,
+    /// Sensor position in `a` (m).
+    pub position: Vector3<f64>,
+    /// Field in `a` (µT).
+    pub field: Vector3<f64>,
+    /// Travelled path length of the odometry up to this sample (m).
+    pub path: f64,
+}
+
+/// One down-sampled measurement: the mean of the samples of one λ bin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    /// Mean position (m).
+    pub position: Vector3<f64>,
+    /// Mean field (µT).
+    pub field: Vector3<f64>,
+}
+
+/// An input trajectory: the measurements of one window, re-centred.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Window {
+    /// Window index k, from 0.
+    pub index: usize,
+    /// Timestamp of the window's first magnetometer sample.
+    pub t_start: f64,
+    /// Timestamp of the window's last magnetometer sample.
+    pub t_end: f64,
+    /// The barycentre of the measurements in the original frame `a`: the
+    /// origin of the re-centred frame the measurements are expressed in.
+    pub origin: Vector3<f64>,
+    /// Measurements with positions relative to `origin`, in path order.
+    pub measurements: Vec<Measurement>,
+}
+
+/// A recording placed in its odometry frame `a`, ready to be cut into windows.
+#[derive(Debug, Clone)]
+pub struct Recording {
+    /// The samples inside the odometry span, in time order.
+    pub samples: Vec<PlacedSample>,
+    /// Measurements of the λ bins, indexed by bin (`None` for an empty bin).
+    bins: Vec<Option<Measurement>>,
+    lambda: f64,
+    /// Where the magnetometer data came from, for error messages.
+    source: PathBuf,
+}
+
+impl Recording {
+    /// Places the magnetometer samples in `a` using the odometry, and
+    /// down-samples them at `lambda`.
+    ///
+    /// `body_from_mag` rotates magnetometer-frame vectors into the body frame
+    /// of the odometry poses (identity when the magnetometer is the body).
+    /// `source` names the magnetometer file in errors.
+    pub fn new(
+        odometry: &Trajectory,
+        mag: &[MagSample],
+        body_from_mag: &UnitQuaternion<f64>,
+        lambda: f64,
+        source: &Path,
+    ) -> Result<Recording> {
+        let mut samples = Vec::with_capacity(mag.len());
+        let mut path = 0.0;
+        for m in mag {
+            let Some(pose) = odometry.interpolate(m.t) else {
+                continue;
+            };
+            if let Some(prev) = samples.last() {
+                let prev: &PlacedSample = prev;
+                path += (pose.position - prev.position).norm();
+            }
+            samples.push(PlacedSample {
+                t: m.t,
+                position: pose.position,
+                field: pose.rotation * (body_from_mag * m.field),
+                path,
+            });
+        }
+        if samples.is_empty() {
+            let (t0, t1) = odometry.span().unwrap_or((f64::NAN, f64::NAN));
+            return Err(Error::input(
+                source,
+                format!(
+                    "no magnetometer sample lies within the odometry's time span [{t0}, {t1}]"
+                ),
+            ));
+        }
+        let bins = down_sample(&samples, lambda);
+        Ok(Recording {
+            samples,
+            bins,
+            lambda,
+            source: source.to_path_buf(),
+        })
+    }
+
+    /// Total travelled path length (m).
+    pub fn path_length(&self) -> f64 {
+        self.samples.last().map_or(0.0, |s| s.path)
+    }
+
+    /// Number of full-length windows: k = 0, 1, ... while `k·stride + length`
+    /// does not exceed the path length.
+    pub fn window_count(&self, params: &Params) -> usize {
+        let total = self.path_length();
+        if total + 1e-9 < params.length {
+            0
+        } else {
+            ((total - params.length) / params.stride + 1e-9).floor() as usize + 1
+        }
+    }
+
+    /// Like [`Recording::window_count`], but a recording too short for a
+    /// single window is an error naming the file.
+    pub fn require_windows(&self, params: &Params) -> Result<usize> {
+        match self.window_count(params) {
+            0 => Err(Error::input(
+                &self.source,
+                format!(
+                    "recording too short: its path length is {:.2} m, less than one window ({} m); \
+                     use a shorter --length",
+                    self.path_length(),
+                    params.length
+                ),
+            )),
+            n => Ok(n),
+        }
+    }
+
+    /// Window `k` (see the module documentation).
+    pub fn window(&self, k: usize, params: &Params) -> Window {
+        let s0 = k as f64 * params.stride;
+        let s1 = s0 + params.length;
+        // Raw samples in [s0, s1] give the window's time span.
+        let first = self.samples.partition_point(|s| s.path < s0);
+        let end = self.samples.partition_point(|s| s.path <= s1);
+        let (t_start, t_end) = if first < end {
+            (self.samples[first].t, self.samples[end - 1].t)
+        } else {
+            (f64::NAN, f64::NAN)
+        };
+        // Bins [jλ, (j+1)λ) entirely inside [s0, s1].
+        let tol = 1e-9;
+        let j0 = ((s0 / self.lambda) - tol).ceil().max(0.0) as usize;
+        let j1 = (((s1 / self.lambda) + tol).floor() as usize).min(self.bins.len());
+        let absolute: Vec<Measurement> = (j0..j1.max(j0))
+            .filter_map(|j| self.bins[j])
+            .collect();
+        let origin = if absolute.is_empty() {
+            Vector3::zeros()
+        } else {
+            absolute.iter().map(|m| m.position).sum::<Vector3<f64>>() / absolute.len() as f64
+        };
+        Window {
+            index: k,
+            t_start,
+            t_end,
+            origin,
+            measurements: absolute
+                .into_iter()
+                .map(|m| Measurement {
+                    position: m.position - origin,
+                    field: m.field,
+                })
+                .collect(),
+        }
+    }
+
+    /// All windows, in order.
+    pub fn windows(&self, params: &Params) -> Vec<Window> {
+        (0..self.window_count(params))
+            .map(|k| self.window(k, params))
+            .collect()
+    }
+}
+
+/// Mean position and field of the samples in each path-length bin of width λ.
+fn down_sample(samples: &[PlacedSample], lambda: f64) -> Vec<Option<Measurement>> {
+    let total = samples.last().map_or(0.0, |s| s.path);
+    let n_bins = (total / lambda).floor() as usize + 1;
+    let mut sums = vec![(Vector3::zeros(), Vector3::zeros(), 0usize); n_bins];
+    for s in samples {
+        let j = ((s.path / lambda).floor() as usize).min(n_bins - 1);
+        sums[j].0 += s.position;
+        sums[j].1 += s.field;
+        sums[j].2 += 1;
+    }
+    sums.into_iter()
+        .map(|(p, m, n)| {
+            (n > 0).then(|| Measurement {
+                position: p / n as f64,
+                field: m / n as f64,
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trajectory::StampedPose;
+
+    fn straight_walk(speed: f64, seconds: f64, yaw: f64) -> Trajectory {
+        let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+        Trajectory::new(
+            (0..=(seconds * 10.0) as usize)
+                .map(|i| {
+                    let t = i as f64 * 0.1;
+                    StampedPose {
+                        t,
+                        position: q * Vector3::new(speed * t, 0.0, 1.5),
+                        rotation: q,
+                    }
+                })
+                .collect(),
+        )
+    }
+
+    #[test]
+    fn field_is_rotated_into_a_and_windows_cut_by_path() {
+        let yaw = 0.8;
+        let odo = straight_walk(1.0, 20.0, yaw);
+        // Body-frame field pointing along body x: in `a` it points at `yaw`.
+        let mag: Vec<MagSample> = (0..2000)
+            .map(|i| MagSample {
+                t: i as f64 * 0.01,
+                field: Vector3::new(10.0, 0.0, -40.0),
+            })
+            .collect();
+        let rec = Recording::new(&odo, &mag, &UnitQuaternion::identity(), 0.5, Path::new("m"))
+            .unwrap();
+        let f = rec.samples[100].field;
+        assert!((f.y.atan2(f.x) - yaw).abs() < 1e-9);
+        let params = Params::default();
+        // 19.99 m of path: windows k = 0..=7 (k + 12 <= 19.99).
+        assert_eq!(rec.window_count(&params), 8);
+        let w = rec.window(3, &params);
+        assert_eq!(w.measurements.len(), 24);
+        assert!((w.t_start - 3.0).abs() < 1e-6 && (w.t_end - 15.0).abs() < 1e-6);
+        let centroid: Vector3<f64> = w.measurements.iter().map(|m| m.position).sum();
+        assert!(centroid.norm() < 1e-9);
+        // The barycentre is 9 m along the walk.
+        let expected = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
+            * Vector3::new(9.0, 0.0, 1.5);
+        assert!((w.origin - expected).norm() < 0.02);
+    }
+
+    #[test]
+    fn standing_still_does_not_add_measurements() {
+        // 5 s walking, 10 s standing, 10 s walking.
+        let poses: Vec<StampedPose> = (0..=250)
+            .map(|i| {
+                let t = i as f64 * 0.1;
+                let x = if t < 5.0 { t } else if t < 15.0 { 5.0 } else { t - 10.0 };
+                StampedPose {
+                    t,
+                    position: Vector3::new(x, 0.0, 0.0),
+                    rotation: UnitQuaternion::identity(),
+                }
+            })
+            .collect();
+        let mag: Vec<MagSample> = (0..2500)
+            .map(|i| MagSample {
+                t: i as f64 * 0.01,
+                field: Vector3::new(1.0, 0.0, 0.0),
+            })
+            .collect();
+        let rec = Recording::new(
+            &Trajectory::new(poses),
+            &mag,
+            &UnitQuaternion::identity(),
+            0.5,
+            Path::new("m"),
+        )
+        .unwrap();
+        let params = Params::default();
+        let w = rec.window(0, &params);
+        assert_eq!(w.measurements.len(), 24);
+    }
+}

@@ -1,0 +1,3 @@
+//! Simulation of magnetic fields, buildings and recordings with ground truth.
+
+pub mod field;

@@ -1,0 +1,99 @@
+//! Timestamped 6-DoF poses and their interpolation (linear in position, slerp
+//! in rotation), as the contract asks for odometry at magnetometer times.
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// The pose of the sensor body at one instant: `p_frame = rotation · p_body + position`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StampedPose {
+    /// Timestamp (s).
+    pub t: f64,
+    /// Body origin in the trajectory's frame (m).
+    pub position: Vector3<f64>,
+    /// Body-to-frame rotation.
+    pub rotation: UnitQuaternion<f64>,
+}
+
+/// A trajectory: poses with strictly increasing timestamps.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Trajectory {
+    /// The poses, in time order.
+    pub poses: Vec<StampedPose>,
+}
+
+impl Trajectory {
+    /// A trajectory from poses in strictly increasing time order.
+    pub fn new(poses: Vec<StampedPose>) -> Self {
+        debug_assert!(poses.windows(2).all(|w| w[0].t < w[1].t));
+        Self { poses }
+    }
+
+    /// First and last timestamp, `None` when empty.
+    pub fn span(&self) -> Option<(f64, f64)> {
+        Some((self.poses.first()?.t, self.poses.last()?.t))
+    }
+
+    /// The pose at time `t`, interpolated linearly in position and by slerp
+    /// in rotation between the two surrounding poses; `None` outside the span.
+    pub fn interpolate(&self, t: f64) -> Option<StampedPose> {
+        let (t0, t1) = self.span()?;
+        if !(t >= t0 && t <= t1) {
+            return None;
+        }
+        // Index of the first pose with timestamp > t.
+        let hi = self.poses.partition_point(|p| p.t <= t);
+        if hi == 0 {
+            return Some(self.poses[0]);
+        }
+        if hi == self.poses.len() {
+            return Some(*self.poses.last()?);
+        }
+        let (a, b) = (&self.poses[hi - 1], &self.poses[hi]);
+        let u = (t - a.t) / (b.t - a.t);
+        // try_slerp fails only for antipodal quaternions 180° apart, which no
+        // odometry produces between consecutive poses; nlerp is a safe fallback.
+        let rotation = a
+            .rotation
+            .try_slerp(&b.rotation, u, 1e-9)
+            .unwrap_or_else(|| a.rotation.nlerp(&b.rotation, u));
+        Some(StampedPose {
+            t,
+            position: a.position.lerp(&b.position, u),
+            rotation,
+        })
+    }
+
+    /// Positions interpolated at each of `times` (skipping times outside the span).
+    pub fn positions_at(&self, times: &[f64]) -> Vec<(f64, Vector3<f64>)> {
+        times
+            .iter()
+            .filter_map(|&t| self.interpolate(t).map(|p| (t, p.position)))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn interpolation_is_linear_and_slerped() {
+        let a = StampedPose {
+            t: 0.0,
+            position: Vector3::zeros(),
+            rotation: UnitQuaternion::identity(),
+        };
+        let b = StampedPose {
+            t: 2.0,
+            position: Vector3::new(2.0, 4.0, 0.0),
+            rotation: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1.0),
+        };
+        let traj = Trajectory::new(vec![a, b]);
+        let mid = traj.interpolate(0.5).unwrap();
+        assert!((mid.position - Vector3::new(0.5, 1.0, 0.0)).norm() < 1e-12);
+        assert!((mid.rotation.angle() - 0.25).abs() < 1e-12);
+        assert!(traj.interpolate(-0.1).is_none());
+        assert!(traj.interpolate(2.1).is_none());
+        assert_eq!(traj.interpolate(2.0).unwrap().position, b.position);
+    }
+}
