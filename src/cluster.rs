@@ -8,14 +8,16 @@
 //! The DBSCAN here has exactly the semantics of the classic sequential
 //! algorithm (Ester et al. 1996) run over the votes in index order, which
 //! makes the labels a pure function of the vote list:
+//! - two points are **neighbours** when [`dist2`] (f32, fixed operation
+//!   order) is at most `ε²`;
 //! - a point is **core** when at least `min_pts` points (itself included)
-//!   lie within distance `ε` (inclusive);
+//!   are its neighbours;
 //! - clusters are the connected components of core points under the
-//!   ε-neighbour relation, numbered in increasing order of their smallest
+//!   neighbour relation, numbered in increasing order of their smallest
 //!   core point index;
-//! - a non-core point within ε of a core point is a **border** point and
-//!   belongs to the lowest-numbered cluster among its core neighbours (the
-//!   cluster whose expansion reaches it first in the sequential algorithm);
+//! - a non-core neighbour of a core point is a **border** point and belongs
+//!   to the lowest-numbered cluster among its core neighbours (the cluster
+//!   whose expansion reaches it first in the sequential algorithm);
 //! - every other point is noise.
 //!
 //! [`dbscan_brute_force`] is an O(n²) implementation of the sequential
@@ -23,7 +25,6 @@
 
 use crate::layout::Vote;
 use crate::vote::embed;
-use rustc_hash::FxHashMap;
 
 /// Label of a point that belongs to no cluster.
 pub const NOISE: u32 = u32::MAX;
@@ -63,19 +64,23 @@ pub struct DbscanParams {
     pub yaw_scale: f64,
 }
 
+/// The squared distance that defines neighbours, in f32 with a fixed
+/// operation order so that every implementation agrees to the bit.
 #[inline]
-fn dist2(a: &[f64; 5], b: &[f64; 5]) -> f64 {
-    let mut d = 0.0;
-    for k in 0..5 {
-        let e = a[k] - b[k];
-        d += e * e;
-    }
-    d
+pub fn dist2(a: &[f32; 5], b: &[f32; 5]) -> f32 {
+    let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3], a[4] - b[4]];
+    ((d[0] * d[0] + d[1] * d[1]) + d[2] * d[2]) + (d[3] * d[3] + d[4] * d[4])
+}
+
+/// `ε²` as the neighbour test uses it.
+#[inline]
+pub fn eps2(eps: f64) -> f32 {
+    (eps * eps) as f32
 }
 
 /// Embeds votes into R⁵ (see [`embed`]).
-pub fn embed_all(votes: &[Vote], yaw_scale: f64) -> Vec<[f64; 5]> {
-    votes.iter().map(|v| embed(v, yaw_scale)).collect()
+pub fn embed_all(votes: &[Vote], yaw_scale: f64) -> Vec<[f32; 5]> {
+    votes.iter().map(|v| embed(v, yaw_scale as f32)).collect()
 }
 
 /// DBSCAN on votes (see the module documentation for the exact semantics).
@@ -83,68 +88,55 @@ pub fn dbscan(votes: &[Vote], params: &DbscanParams) -> Clustering {
     dbscan_points(&embed_all(votes, params.yaw_scale), params.eps, params.min_pts)
 }
 
-/// DBSCAN on points of R⁵, with neighbour queries through a uniform grid of
-/// ε-sized cells over the first two coordinates (x, y): the ε-ball of a point
-/// lies in the 3×3 cells around its own, and the full 5-D distance decides.
-pub fn dbscan_points(points: &[[f64; 5]], eps: f64, min_pts: usize) -> Clustering {
+/// DBSCAN on points of R⁵.
+///
+/// Neighbour pairs are enumerated once each through [`CellIndex`], a fine
+/// uniform grid over (x, y) whose rows are contiguous runs of memory; the
+/// counts, the components of core points and the border links all come from
+/// that one list of pairs.
+pub fn dbscan_points(points: &[[f32; 5]], eps: f64, min_pts: usize) -> Clustering {
     let n = points.len();
-    let eps2 = eps * eps;
-    let grid = Grid::build(points, eps);
+    let index = CellIndex::build(points, eps);
+    let pairs = index.pairs();
 
-    // 1. Core points. Counting can stop at min_pts.
-    let mut core = vec![false; n];
-    for (i, p) in points.iter().enumerate() {
-        let mut count = 0;
-        grid.for_each_candidate(p, |j| {
-            if count < min_pts && dist2(p, &points[j]) <= eps2 {
-                count += 1;
-            }
-            count < min_pts
-        });
-        core[i] = count >= min_pts;
+    // 1. Core points: the point itself plus its neighbours.
+    let mut count = vec![1u32; n];
+    for &(a, b) in &pairs {
+        count[a as usize] += 1;
+        count[b as usize] += 1;
     }
+    let core: Vec<bool> = count.iter().map(|&c| c as usize >= min_pts).collect();
 
-    // 2. Connected components of core points (union-find) and the core
-    //    neighbours of border candidates.
+    // 2. Components of core points (union-find).
     let mut parent: Vec<u32> = (0..n as u32).collect();
-    let mut border_links: Vec<(u32, u32)> = Vec::new();
-    for (i, p) in points.iter().enumerate() {
-        if !core[i] {
-            continue;
+    for &(a, b) in &pairs {
+        if core[a as usize] && core[b as usize] {
+            union(&mut parent, a, b);
         }
-        grid.for_each_candidate(p, |j| {
-            if j != i && dist2(p, &points[j]) <= eps2 {
-                if core[j] {
-                    if j > i {
-                        union(&mut parent, i as u32, j as u32);
-                    }
-                } else {
-                    border_links.push((j as u32, i as u32));
-                }
-            }
-            true
-        });
     }
 
     // 3. Number clusters by their smallest core index.
     let mut labels = vec![NOISE; n];
-    let mut root_label: FxHashMap<u32, u32> = FxHashMap::default();
+    let mut root_label = vec![NOISE; n];
     let mut n_clusters = 0u32;
     for i in 0..n {
         if core[i] {
-            let root = find(&mut parent, i as u32);
-            let label = *root_label.entry(root).or_insert_with(|| {
+            let root = find(&mut parent, i as u32) as usize;
+            if root_label[root] == NOISE {
+                root_label[root] = n_clusters;
                 n_clusters += 1;
-                n_clusters - 1
-            });
-            labels[i] = label;
+            }
+            labels[i] = root_label[root];
         }
     }
     // 4. Border points join their lowest-numbered neighbouring cluster.
-    for (border, core_point) in border_links {
-        let l = labels[core_point as usize];
-        let b = &mut labels[border as usize];
-        *b = (*b).min(l);
+    for &(a, b) in &pairs {
+        let (a, b) = (a as usize, b as usize);
+        if core[a] && !core[b] {
+            labels[b] = labels[b].min(labels[a]);
+        } else if core[b] && !core[a] {
+            labels[a] = labels[a].min(labels[b]);
+        }
     }
     Clustering {
         labels,
@@ -171,140 +163,153 @@ fn union(parent: &mut [u32], a: u32, b: u32) {
     }
 }
 
-/// Points bucketed into ε-sized cells over (x, y), stored as CSR: a dense
-/// cell array when the points' bounding box is small, a hash map otherwise.
-struct Grid {
-    inv_cell: f64,
-    origin: [f64; 2],
-    cells: Cells,
-    /// Point indices sorted by cell.
-    sorted: Vec<u32>,
+/// A uniform grid over (x, y) stored as CSR, coordinates in cell order,
+/// one array per dimension (structure of arrays).
+///
+/// Cells have side `h = ε/2` when the points are dense enough for the cell
+/// array to stay within about 8 entries per point, else ε or a power-of-two
+/// multiple of it. A neighbour q of p has `|Δx|, |Δy| ≤ ε`, so it lies
+/// within `m = ⌈ε/h⌉` cells of p's cell in each direction; cells are
+/// row-major, so each row to search is one contiguous run of memory. The
+/// cell side carries a relative slack of 10⁻⁵ so that rounding can never
+/// hide a neighbour; [`dist2`] then decides.
+struct CellIndex {
+    eps2: f32,
+    /// Cells searched on each side.
+    reach: usize,
+    nx: usize,
+    ny: usize,
+    /// `start[c]..start[c + 1]` are the points of cell `c = iy·nx + ix`.
+    start: Vec<u32>,
+    /// Cell of each point, in sorted order.
+    cell: Vec<u32>,
+    /// Original index of each point, in sorted order.
+    order: Vec<u32>,
+    /// Coordinates in sorted order, one array per dimension.
+    cols: [Vec<f32>; 5],
 }
 
-enum Cells {
-    /// `start[c]..start[c + 1]` in `sorted` for cell `c = ix * ny + iy`.
-    Dense { nx: i64, ny: i64, start: Vec<u32> },
-    /// Cell key to its range in `sorted`.
-    Sparse(FxHashMap<(i64, i64), (u32, u32)>),
-}
-
-impl Grid {
-    fn build(points: &[[f64; 5]], eps: f64) -> Grid {
-        // A cell slightly larger than ε keeps every ε-neighbour inside the
-        // 3×3 block despite rounding in the cell computation.
-        let inv_cell = 1.0 / (eps * (1.0 + 1e-9));
+impl CellIndex {
+    fn build(points: &[[f32; 5]], eps: f64) -> CellIndex {
+        let n = points.len();
         let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
         for p in points {
-            for k in 0..2 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
+            for d in 0..2 {
+                lo[d] = lo[d].min(p[d] as f64);
+                hi[d] = hi[d].max(p[d] as f64);
             }
         }
-        if points.is_empty() {
+        if n == 0 {
             lo = [0.0; 2];
             hi = [0.0; 2];
         }
-        let cell_of = |p: &[f64; 5]| {
-            (
-                ((p[0] - lo[0]) * inv_cell).floor() as i64,
-                ((p[1] - lo[1]) * inv_cell).floor() as i64,
-            )
+        // ε/2 while the cell array stays within a few entries per point,
+        // else the smallest power-of-two multiple of ε that does.
+        let cells_for = |h: f64| ((hi[0] - lo[0]) / h + 1.0) * ((hi[1] - lo[1]) / h + 1.0);
+        let budget = 8.0 * n as f64 + 65536.0;
+        let mut h = 0.5 * eps;
+        if cells_for(h) > budget {
+            h = eps;
+            while cells_for(h) > budget {
+                h *= 2.0;
+            }
+        }
+        let h = h * (1.0 + 1e-5);
+        let reach = (eps / h).ceil() as usize;
+        let inv = 1.0 / h;
+        let nx = ((hi[0] - lo[0]) * inv).floor() as usize + 1;
+        let ny = ((hi[1] - lo[1]) * inv).floor() as usize + 1;
+        let cell_of = |p: &[f32; 5]| {
+            let ix = (((p[0] as f64 - lo[0]) * inv) as usize).min(nx - 1);
+            let iy = (((p[1] as f64 - lo[1]) * inv) as usize).min(ny - 1);
+            (iy * nx + ix) as u32
         };
-        let nx = ((hi[0] - lo[0]) * inv_cell).floor() as i64 + 1;
-        let ny = ((hi[1] - lo[1]) * inv_cell).floor() as i64 + 1;
-        let n = points.len();
-        let dense_limit = 8 * n as i64 + 4096;
-        if nx.saturating_mul(ny) <= dense_limit {
-            let cells = (nx * ny) as usize;
-            let mut start = vec![0u32; cells + 1];
-            let keys: Vec<usize> = points
-                .iter()
-                .map(|p| {
-                    let (ix, iy) = cell_of(p);
-                    (ix * ny + iy) as usize
-                })
-                .collect();
-            for &k in &keys {
-                start[k + 1] += 1;
+        let keys: Vec<u32> = points.iter().map(cell_of).collect();
+        let cells = nx * ny;
+        let mut start = vec![0u32; cells + 1];
+        for &k in &keys {
+            start[k as usize + 1] += 1;
+        }
+        for c in 0..cells {
+            start[c + 1] += start[c];
+        }
+        // Counting sort: stable, so points keep index order within a cell.
+        let mut fill = start.clone();
+        let mut order = vec![0u32; n];
+        for (i, &k) in keys.iter().enumerate() {
+            order[fill[k as usize] as usize] = i as u32;
+            fill[k as usize] += 1;
+        }
+        let mut cols: [Vec<f32>; 5] = std::array::from_fn(|_| Vec::with_capacity(n));
+        let mut cell = Vec::with_capacity(n);
+        for &i in &order {
+            let p = &points[i as usize];
+            for d in 0..5 {
+                cols[d].push(p[d]);
             }
-            for c in 0..cells {
-                start[c + 1] += start[c];
-            }
-            let mut fill = start.clone();
-            let mut sorted = vec![0u32; n];
-            for (i, &k) in keys.iter().enumerate() {
-                sorted[fill[k] as usize] = i as u32;
-                fill[k] += 1;
-            }
-            Grid {
-                inv_cell,
-                origin: lo,
-                cells: Cells::Dense { nx, ny, start },
-                sorted,
-            }
-        } else {
-            let mut keyed: Vec<((i64, i64), u32)> = points
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (cell_of(p), i as u32))
-                .collect();
-            keyed.sort_unstable();
-            let mut map = FxHashMap::default();
-            let mut a = 0;
-            while a < keyed.len() {
-                let mut b = a;
-                while b < keyed.len() && keyed[b].0 == keyed[a].0 {
-                    b += 1;
-                }
-                map.insert(keyed[a].0, (a as u32, b as u32));
-                a = b;
-            }
-            Grid {
-                inv_cell,
-                origin: lo,
-                cells: Cells::Sparse(map),
-                sorted: keyed.into_iter().map(|(_, i)| i).collect(),
-            }
+            cell.push(keys[i as usize]);
+        }
+        CellIndex {
+            eps2: eps2(eps),
+            reach,
+            nx,
+            ny,
+            start,
+            cell,
+            order,
+            cols,
         }
     }
 
-    /// Calls `visit(j)` for every point in the 3×3 cells around `p`; stops
-    /// early when `visit` returns false.
-    #[inline]
-    fn for_each_candidate(&self, p: &[f64; 5], mut visit: impl FnMut(usize) -> bool) {
-        let ix = ((p[0] - self.origin[0]) * self.inv_cell).floor() as i64;
-        let iy = ((p[1] - self.origin[1]) * self.inv_cell).floor() as i64;
-        for x in ix - 1..=ix + 1 {
-            for y in iy - 1..=iy + 1 {
-                let range = match &self.cells {
-                    Cells::Dense { nx, ny, start } => {
-                        if x < 0 || y < 0 || x >= *nx || y >= *ny {
-                            continue;
-                        }
-                        let c = (x * ny + y) as usize;
-                        start[c]..start[c + 1]
-                    }
-                    Cells::Sparse(map) => match map.get(&(x, y)) {
-                        Some(&(a, b)) => a..b,
-                        None => continue,
-                    },
-                };
-                for &j in &self.sorted[range.start as usize..range.end as usize] {
-                    if !visit(j as usize) {
-                        return;
+    /// Every neighbour pair once, as original indices `(a, b)`.
+    ///
+    /// For the point at sorted position k the search covers its own row from
+    /// position k + 1 on and the `reach` rows above it in full: with the
+    /// rows below left to the points there, each pair is seen exactly once.
+    fn pairs(&self) -> Vec<(u32, u32)> {
+        let [xs, ys, zs, cs, ss] = &self.cols;
+        let mut pairs = Vec::new();
+        for k in 0..self.order.len() {
+            let c = self.cell[k] as usize;
+            let (ix, iy) = (c % self.nx, c / self.nx);
+            let x0 = ix.saturating_sub(self.reach);
+            let x1 = (ix + self.reach).min(self.nx - 1);
+            let p = [xs[k], ys[k], zs[k], cs[k], ss[k]];
+            let pi = self.order[k];
+            for y in iy..=(iy + self.reach).min(self.ny - 1) {
+                let row = y * self.nx;
+                let mut a = self.start[row + x0] as usize;
+                let e = self.start[row + x1 + 1] as usize;
+                if y == iy {
+                    a = a.max(k + 1);
+                }
+                if a >= e {
+                    continue;
+                }
+                // Equal-length slices let the compiler drop bounds checks.
+                let x = &xs[a..e];
+                let len = x.len();
+                let (y, z, c, s) = (&ys[a..e][..len], &zs[a..e][..len], &cs[a..e][..len], &ss[a..e][..len]);
+                let ids = &self.order[a..e][..len];
+                for m in 0..len {
+                    let q = [x[m], y[m], z[m], c[m], s[m]];
+                    if dist2(&p, &q) <= self.eps2 {
+                        let qi = ids[m];
+                        pairs.push((pi.min(qi), pi.max(qi)));
                     }
                 }
             }
         }
+        pairs
     }
 }
 
 /// The classic sequential DBSCAN with O(n²) neighbour search: the oracle.
-pub fn dbscan_brute_force(points: &[[f64; 5]], eps: f64, min_pts: usize) -> Clustering {
+pub fn dbscan_brute_force(points: &[[f32; 5]], eps: f64, min_pts: usize) -> Clustering {
     let n = points.len();
-    let eps2 = eps * eps;
+    let e2 = eps2(eps);
     let neighbours: Vec<Vec<usize>> = (0..n)
-        .map(|i| (0..n).filter(|&j| dist2(&points[i], &points[j]) <= eps2).collect())
+        .map(|i| (0..n).filter(|&j| dist2(&points[i], &points[j]) <= e2).collect())
         .collect();
     let core: Vec<bool> = neighbours.iter().map(|nb| nb.len() >= min_pts).collect();
     let mut labels = vec![NOISE; n];

@@ -169,16 +169,22 @@ pub fn random_transform(seed: u64, reach: f64) -> GravityTransform {
     )
 }
 
-/// The oracle scenario: a 20 m × 20 m room whose floor and ceiling slabs hold
-/// 40 dipoles of 100–600 A·m² (anomalies of several µT at walking height,
-/// as near reinforced concrete), its map on the BCO lattice (λ = 0.5, z from
-/// 0.75 to 1.75 m around the walking height), and a 60 s walk recorded in
-/// the frame a of `map_from_odom`: odometry at 30 Hz, magnetometer at 100 Hz.
+/// The oracle scenario: a 20 m × 20 m room (see [`room`]).
 pub fn oracle(seed: u64, map_from_odom: GravityTransform) -> Scenario {
-    let size = 20.0;
-    let field = dipole_field(seed, size, 40);
+    room(seed, 20.0, 60.0, map_from_odom)
+}
+
+/// A square room of side `size` whose floor and ceiling slabs hold one
+/// dipole of 100–600 A·m² per 10 m² (anomalies of several µT at walking
+/// height, as near reinforced concrete), its map on the BCO lattice
+/// (λ = 0.5, z from 0.75 to 1.75 m around the walking height), and a walk of
+/// `seconds` recorded in the frame a of `map_from_odom`: odometry at 30 Hz,
+/// magnetometer at 100 Hz. A 32 m room has a map of about 11 000 nodes,
+/// the size of the paper's corridor map.
+pub fn room(seed: u64, size: f64, seconds: f64, map_from_odom: GravityTransform) -> Scenario {
+    let field = dipole_field(seed, size, (size * size / 10.0).round() as usize);
     let map = lattice_map(&field, size, (0.75, 1.75), 0.5);
-    let ground_truth = walk(seed, size, 60.0, 30.0);
+    let ground_truth = walk(seed, size, seconds, 30.0);
     let odometry = to_odometry(&ground_truth, &map_from_odom);
     let mag = magnetometer(&field, &ground_truth, 100.0);
     Scenario {
@@ -189,4 +195,34 @@ pub fn oracle(seed: u64, map_from_odom: GravityTransform) -> Scenario {
         mag,
         map_from_odom,
     }
+}
+
+/// Paths of a scenario written to disk by [`write_files`].
+#[derive(Debug, Clone)]
+pub struct ScenarioFiles {
+    /// The map CSV.
+    pub map: std::path::PathBuf,
+    /// The odometry (TUM, frame a).
+    pub odometry: std::path::PathBuf,
+    /// The magnetometer CSV (body frame).
+    pub mag: std::path::PathBuf,
+    /// The ground truth (TUM, frame w).
+    pub ground_truth: std::path::PathBuf,
+}
+
+/// Writes a scenario in the contract's formats into `dir`
+/// (`map.csv`, `odo.tum`, `mag.csv`, `gt.tum`).
+pub fn write_files(scenario: &Scenario, dir: &std::path::Path) -> crate::Result<ScenarioFiles> {
+    use crate::io::{mag_csv, map_csv, tum};
+    let files = ScenarioFiles {
+        map: dir.join("map.csv"),
+        odometry: dir.join("odo.tum"),
+        mag: dir.join("mag.csv"),
+        ground_truth: dir.join("gt.tum"),
+    };
+    map_csv::write_map(&files.map, &scenario.map)?;
+    tum::write_tum(&files.odometry, &scenario.odometry.poses)?;
+    mag_csv::write_mag(&files.mag, &scenario.mag)?;
+    tum::write_tum(&files.ground_truth, &scenario.ground_truth.poses)?;
+    Ok(files)
 }

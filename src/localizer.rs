@@ -222,7 +222,12 @@ impl Localizer {
 
     /// Localizes one window on the CPU.
     pub fn locate(&self, window: &Window) -> WindowResult {
-        self.locate_prepared(&self.prepare(window), &mut Scratch::default())
+        self.locate_one(&self.prepare(window))
+    }
+
+    /// Localizes one prepared window on the calling thread.
+    pub fn locate_one(&self, window: &PreparedWindow) -> WindowResult {
+        self.locate_prepared(window, &mut Scratch::default())
     }
 
     fn locate_prepared(&self, window: &PreparedWindow, scratch: &mut Scratch) -> WindowResult {

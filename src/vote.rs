@@ -58,15 +58,10 @@ pub fn cast_votes(
 
 /// A vote's image in R⁵, `f(x, y, z, ψ) = (x, y, z, r cos ψ, r sin ψ)`
 /// (paper, eq. 3), where Euclidean distance approximates the pose distance.
+/// In f32, like the votes: DBSCAN's distances are defined on these values.
 #[inline]
-pub fn embed(vote: &Vote, yaw_scale: f64) -> [f64; 5] {
-    [
-        vote.x as f64,
-        vote.y as f64,
-        vote.z as f64,
-        yaw_scale * vote.c as f64,
-        yaw_scale * vote.s as f64,
-    ]
+pub fn embed(vote: &Vote, yaw_scale: f32) -> [f32; 5] {
+    [vote.x, vote.y, vote.z, yaw_scale * vote.c, yaw_scale * vote.s]
 }
 
 #[cfg(test)]

@@ -21,8 +21,10 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Localize every window of a recording in a magnetic map.
+    #[command(allow_negative_numbers = true)]
     Locate(locate::LocateArgs),
     /// Score a results file against ground truth.
+    #[command(allow_negative_numbers = true)]
     Eval(eval::EvalArgs),
 }
 

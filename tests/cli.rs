@@ -1,0 +1,211 @@
+//! End-to-end tests of the `maght` binary on the file contract, and its
+//! behaviour on bad input.
+
+use maght::fixtures::{ScenarioFiles, oracle, random_transform, write_files};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn maght(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_maght"))
+        .args(args)
+        .output()
+        .expect("the maght binary runs")
+}
+
+fn scenario(dir: &Path) -> ScenarioFiles {
+    write_files(&oracle(1, random_transform(21, 300.0)), dir).unwrap()
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+fn locate(files: &ScenarioFiles, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "locate", "--map", p(&files.map), "--odometry", p(&files.odometry), "--mag", p(&files.mag),
+        "--out", p(out), "--backend", "cpu",
+    ];
+    args.extend_from_slice(extra);
+    maght(&args)
+}
+
+#[test]
+fn locate_then_eval_on_the_contract_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = scenario(dir.path());
+    let out = dir.path().join("results.csv");
+    let est = dir.path().join("est.tum");
+    let o = locate(&files, &out, &["--tum-out", p(&est)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    // Results: the contract header, one line per window in order, poses in
+    // the original odometry frame.
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().starts_with("window,t_start,t_end,status,x,y,z,yaw"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 60);
+    let mut found = 0;
+    for (k, r) in rows.iter().enumerate() {
+        assert_eq!(r[0], k.to_string());
+        let (t0, t1): (f64, f64) = (r[1].parse().unwrap(), r[2].parse().unwrap());
+        assert!(t0 < t1 && t0 >= 0.0);
+        match r[3] {
+            "found" => {
+                found += 1;
+                assert!(r[4..8].iter().all(|v| v.parse::<f64>().is_ok()));
+            }
+            "none" => assert!(r[4..8].iter().all(|v| v.is_empty())),
+            s => panic!("status {s}"),
+        }
+    }
+    assert!(found >= 55, "{found} found");
+    // --tum-out: one evo-readable pose per found window.
+    let tum = std::fs::read_to_string(&est).unwrap();
+    assert_eq!(tum.lines().count(), found);
+    assert!(tum.lines().all(|l| l.split(' ').count() == 8));
+
+    let json = dir.path().join("eval.json");
+    let o = maght(&[
+        "eval", "--results", p(&out), "--ground-truth", p(&files.ground_truth), "--odometry",
+        p(&files.odometry), "--map", p(&files.map), "--json", p(&json),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("recall") && stdout.contains("precision"));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["windows"], 60);
+    assert_eq!(report["inside"], 60);
+    assert!(report["recall"].as_f64().unwrap() >= 0.9);
+    assert!(report["precision"].as_f64().unwrap() >= 0.9);
+    let median = report["translation"]["median"].as_f64().unwrap();
+    assert!(median > 0.0 && median < 0.25, "median {median}");
+    for key in ["rmse", "mean", "median", "std", "min", "max"] {
+        assert!(report["yaw_deg"][key].is_number());
+    }
+
+    // The TUM output is the body pose in w at the window's first sample:
+    // compare with the ground truth at that time.
+    let gt = maght::io::tum::read_tum(&files.ground_truth).unwrap();
+    let est = maght::io::tum::read_tum(&est).unwrap();
+    let close = est
+        .poses
+        .iter()
+        .filter(|e| (gt.interpolate(e.t).unwrap().position - e.position).norm() < 0.5)
+        .count();
+    assert!(close * 10 >= est.poses.len() * 9, "{close} of {}", est.poses.len());
+}
+
+#[test]
+fn locate_is_deterministic_and_independent_of_jobs() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = scenario(dir.path());
+    let (a, b) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
+    assert!(locate(&files, &a, &["--jobs", "1"]).status.success());
+    assert!(locate(&files, &b, &["--jobs", "2"]).status.success());
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+}
+
+/// Writes `content` over one of the scenario's files, runs locate, and
+/// checks: exit code 2, the message names the file (and line), no panic,
+/// no results file.
+fn bad_input(which: fn(&ScenarioFiles) -> &PathBuf, content: &str, expect: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let files = scenario(dir.path());
+    std::fs::write(which(&files), content).unwrap();
+    let out = dir.path().join("results.csv");
+    let o = locate(&files, &out, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "stderr: {stderr}");
+    assert!(stderr.contains(expect), "expected '{expect}' in: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!out.exists(), "a results file was written");
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains("tmp")).collect();
+    assert!(leftovers.is_empty(), "temporary files left behind");
+}
+
+fn map_of(f: &ScenarioFiles) -> &PathBuf {
+    &f.map
+}
+fn mag_of(f: &ScenarioFiles) -> &PathBuf {
+    &f.mag
+}
+fn odo_of(f: &ScenarioFiles) -> &PathBuf {
+    &f.odometry
+}
+
+#[test]
+fn malformed_line() {
+    bad_input(map_of, "x,y,z,mx,my,mz\n0,0,0,1,2,3\n0,1,0,1,two,3\n", "map.csv:3: field 'my': 'two' is not a number");
+}
+
+#[test]
+fn nan_value() {
+    bad_input(mag_of, "t,mx,my,mz\n0.0,1,2,3\n0.01,NaN,2,3\n", "mag.csv:3: field 'mx': 'NaN' is not a finite number");
+}
+
+#[test]
+fn missing_column() {
+    bad_input(odo_of, "0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 1\n", "odo.tum:2: expected 8 fields");
+}
+
+#[test]
+fn wrong_header() {
+    bad_input(map_of, "x,y,z,bx,by,bz\n0,0,0,1,2,3\n", "map.csv:1: wrong header");
+}
+
+#[test]
+fn empty_file() {
+    bad_input(map_of, "", "map.csv: empty file");
+    bad_input(odo_of, "", "odo.tum: empty trajectory");
+    bad_input(mag_of, "t,mx,my,mz\n", "mag.csv: no magnetometer samples");
+}
+
+#[test]
+fn non_monotonic_timestamps() {
+    bad_input(mag_of, "t,mx,my,mz\n0.0,1,2,3\n0.02,1,2,3\n0.01,1,2,3\n", "mag.csv:4: timestamp 0.01 is not after");
+    bad_input(odo_of, "0.0 0 0 0 0 0 0 1\n0.0 1 0 0 0 0 0 1\n", "odo.tum:2: timestamp");
+}
+
+#[test]
+fn too_short_recording() {
+    // 5 m of walking: shorter than one 12 m window.
+    let odo: String = (0..=50).map(|i| format!("{} {} 0 1.2 0 0 0 1\n", i as f64 * 0.1, i as f64 * 0.1)).collect();
+    bad_input(odo_of, &odo, "recording too short");
+}
+
+#[test]
+fn bad_quaternion_and_parameters() {
+    bad_input(odo_of, "0.0 0 0 0 0 0 0 0\n", "odo.tum:1: quaternion");
+    let dir = tempfile::tempdir().unwrap();
+    let files = scenario(dir.path());
+    let out = dir.path().join("r.csv");
+    let o = locate(&files, &out, &["--lambda", "-1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--lambda"));
+    let o = locate(&files, &out, &["--min-pts", "banana"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!out.exists());
+}
+
+#[test]
+fn missing_file_names_the_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = scenario(dir.path());
+    std::fs::remove_file(&files.mag).unwrap();
+    let out = dir.path().join("r.csv");
+    let o = locate(&files, &out, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("mag.csv"));
+}
+
+#[test]
+fn eval_rejects_a_bad_results_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = scenario(dir.path());
+    let res = dir.path().join("r.csv");
+    std::fs::write(&res, "window,t_start,t_end,status,x,y,z,yaw\n0,1,2,maybe,,,,\n").unwrap();
+    let o = maght(&["eval", "--results", p(&res), "--ground-truth", p(&files.ground_truth), "--odometry", p(&files.odometry)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("r.csv:2: field 'status'"));
+}
