@@ -18,10 +18,20 @@ fn setup() -> (Localizer, Vec<PreparedWindow>) {
     let truth = random_transform(3, 50.0);
     let scenario = room(1, 32.0, 120.0, truth);
     let params = Params::default();
-    let rec = Recording::new(&scenario.odometry, &scenario.mag, &UnitQuaternion::identity(), params.lambda, Path::new("mag"))
-        .expect("fixture recording");
+    let rec = Recording::new(
+        &scenario.odometry,
+        &scenario.mag,
+        &UnitQuaternion::identity(),
+        params.lambda,
+        Path::new("mag"),
+    )
+    .expect("fixture recording");
     let localizer = Localizer::new(&scenario.map, &params).expect("fixture map");
-    let windows = rec.windows(&params).iter().map(|w| localizer.prepare(w)).collect();
+    let windows = rec
+        .windows(&params)
+        .iter()
+        .map(|w| localizer.prepare(w))
+        .collect();
     (localizer, windows)
 }
 
@@ -29,20 +39,25 @@ fn bench(c: &mut Criterion) {
     let (localizer, windows) = setup();
     let mut group = c.benchmark_group("cpu");
     group.sample_size(20);
-    group.bench_function(BenchmarkId::new("tree_build", localizer.nodes().len()), |b| {
-        b.iter(|| FeatureIndex::build(black_box(localizer.nodes())))
-    });
+    group.bench_function(
+        BenchmarkId::new("tree_build", localizer.nodes().len()),
+        |b| b.iter(|| FeatureIndex::build(black_box(localizer.nodes()))),
+    );
     group.throughput(Throughput::Elements(windows.len() as u64));
-    group.bench_function(BenchmarkId::new("window_12m_single_thread", windows.len()), |b| {
-        b.iter(|| {
-            for w in &windows {
-                black_box(localizer.locate_one(black_box(w)));
-            }
-        })
-    });
-    group.bench_function(BenchmarkId::new("window_12m_all_cores", windows.len()), |b| {
-        b.iter(|| black_box(localizer.locate_batch(black_box(&windows))))
-    });
+    group.bench_function(
+        BenchmarkId::new("window_12m_single_thread", windows.len()),
+        |b| {
+            b.iter(|| {
+                for w in &windows {
+                    black_box(localizer.locate_one(black_box(w)));
+                }
+            })
+        },
+    );
+    group.bench_function(
+        BenchmarkId::new("window_12m_all_cores", windows.len()),
+        |b| b.iter(|| black_box(localizer.locate_batch(black_box(&windows)))),
+    );
     group.finish();
 }
 

@@ -12,10 +12,24 @@ fn main() {
     let truth = random_transform(seed, 50.0);
     let sc = room(seed, 32.0, 120.0, truth);
     let params = Params::default();
-    let rec = Recording::new(&sc.odometry, &sc.mag, &UnitQuaternion::identity(), params.lambda, Path::new("mag")).unwrap();
+    let rec = Recording::new(
+        &sc.odometry,
+        &sc.mag,
+        &UnitQuaternion::identity(),
+        params.lambda,
+        Path::new("mag"),
+    )
+    .unwrap();
     let loc = Localizer::new(&sc.map, &params).unwrap();
-    let n: usize = std::env::var("N").map(|v| v.parse().unwrap()).unwrap_or(usize::MAX);
-    let windows: Vec<_> = rec.windows(&params).iter().take(n).map(|w| loc.prepare(w)).collect();
+    let n: usize = std::env::var("N")
+        .map(|v| v.parse().unwrap())
+        .unwrap_or(usize::MAX);
+    let windows: Vec<_> = rec
+        .windows(&params)
+        .iter()
+        .take(n)
+        .map(|w| loc.prepare(w))
+        .collect();
     let all: Vec<_> = windows.iter().map(|w| loc.votes(w)).collect();
     let votes: usize = all.iter().map(|v| v.len()).sum();
     let t = std::time::Instant::now();
@@ -23,6 +37,10 @@ fn main() {
     for votes in &all {
         clusters += std::hint::black_box(dbscan(votes, &loc.dbscan_params())).n_clusters;
     }
-    println!("{} windows, {} votes/window, {clusters} clusters, dbscan {:.3} ms/window",
-        all.len(), votes / all.len(), t.elapsed().as_secs_f64() * 1e3 / all.len() as f64);
+    println!(
+        "{} windows, {} votes/window, {clusters} clusters, dbscan {:.3} ms/window",
+        all.len(),
+        votes / all.len(),
+        t.elapsed().as_secs_f64() * 1e3 / all.len() as f64
+    );
 }

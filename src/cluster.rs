@@ -68,7 +68,13 @@ pub struct DbscanParams {
 /// operation order so that every implementation agrees to the bit.
 #[inline]
 pub fn dist2(a: &[f32; 5], b: &[f32; 5]) -> f32 {
-    let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3], a[4] - b[4]];
+    let d = [
+        a[0] - b[0],
+        a[1] - b[1],
+        a[2] - b[2],
+        a[3] - b[3],
+        a[4] - b[4],
+    ];
     ((d[0] * d[0] + d[1] * d[1]) + d[2] * d[2]) + (d[3] * d[3] + d[4] * d[4])
 }
 
@@ -85,7 +91,11 @@ pub fn embed_all(votes: &[Vote], yaw_scale: f64) -> Vec<[f32; 5]> {
 
 /// DBSCAN on votes (see the module documentation for the exact semantics).
 pub fn dbscan(votes: &[Vote], params: &DbscanParams) -> Clustering {
-    dbscan_points(&embed_all(votes, params.yaw_scale), params.eps, params.min_pts)
+    dbscan_points(
+        &embed_all(votes, params.yaw_scale),
+        params.eps,
+        params.min_pts,
+    )
 }
 
 /// DBSCAN on points of R⁵.
@@ -289,7 +299,12 @@ impl CellIndex {
                 // Equal-length slices let the compiler drop bounds checks.
                 let x = &xs[a..e];
                 let len = x.len();
-                let (y, z, c, s) = (&ys[a..e][..len], &zs[a..e][..len], &cs[a..e][..len], &ss[a..e][..len]);
+                let (y, z, c, s) = (
+                    &ys[a..e][..len],
+                    &zs[a..e][..len],
+                    &cs[a..e][..len],
+                    &ss[a..e][..len],
+                );
                 let ids = &self.order[a..e][..len];
                 for m in 0..len {
                     let q = [x[m], y[m], z[m], c[m], s[m]];
@@ -309,7 +324,11 @@ pub fn dbscan_brute_force(points: &[[f32; 5]], eps: f64, min_pts: usize) -> Clus
     let n = points.len();
     let e2 = eps2(eps);
     let neighbours: Vec<Vec<usize>> = (0..n)
-        .map(|i| (0..n).filter(|&j| dist2(&points[i], &points[j]) <= e2).collect())
+        .map(|i| {
+            (0..n)
+                .filter(|&j| dist2(&points[i], &points[j]) <= e2)
+                .collect()
+        })
         .collect();
     let core: Vec<bool> = neighbours.iter().map(|nb| nb.len() >= min_pts).collect();
     let mut labels = vec![NOISE; n];

@@ -35,10 +35,7 @@ pub fn adaptive_radius(m: &[Vector3<f64>], alpha: f64, delta_max: f64) -> Vec<f6
         .map(|i| {
             let prev = (i > 0).then(|| alpha * (m[i] - m[i - 1]).norm());
             let next = (i + 1 < m.len()).then(|| alpha * (m[i + 1] - m[i]).norm());
-            [prev, next]
-                .into_iter()
-                .flatten()
-                .fold(delta_max, f64::min)
+            [prev, next].into_iter().flatten().fold(delta_max, f64::min)
         })
         .collect()
 }
@@ -86,7 +83,8 @@ impl FeatureIndex {
     /// Appends to `out` the indices of all nodes matching `sample`
     /// ([`is_match`]), in increasing index order (the canonical vote order).
     pub fn matches(&self, sample: &Sample, nodes: &[MapNode], out: &mut Vec<u32>) {
-        if self.len == 0 || !(sample.delta >= 0.0) {
+        // A negative or NaN radius matches nothing.
+        if self.len == 0 || sample.delta.is_nan() || sample.delta < 0.0 {
             return;
         }
         // Search slightly wider than δ so that the tree's own rounding can

@@ -59,7 +59,11 @@ pub fn dipole_field(seed: u64, size: f64, n: usize) -> DipoleField {
 /// The field sampled on the BCO lattice of step `lambda` over the box
 /// `[0, size]² × [z0, z1]`.
 pub fn lattice_map(field: &DipoleField, size: f64, z: (f64, f64), lambda: f64) -> MagneticMap {
-    let nodes = bco_lattice(Vector3::new(0.0, 0.0, z.0), Vector3::new(size, size, z.1), lambda);
+    let nodes = bco_lattice(
+        Vector3::new(0.0, 0.0, z.0),
+        Vector3::new(size, size, z.1),
+        lambda,
+    );
     let fields = nodes.iter().map(|p| field.field_at(p)).collect();
     MagneticMap::new(nodes, fields)
 }

@@ -14,6 +14,8 @@
 //! - [`vote`]: one pose vote per matched pair;
 //! - [`cluster`]: DBSCAN on the votes mapped into R⁵;
 //! - [`estimate`]: the centroid of the largest cluster;
+//! - [`refine`]: least-squares refinement of that centroid on the field
+//!   residuals (beyond the paper, which names it as future work);
 //! - [`localizer`]: all of the above for batches of windows.
 //!
 //! File formats are in [`io`], evaluation in [`eval`].
@@ -30,6 +32,7 @@ pub mod localizer;
 pub mod map;
 pub mod params;
 pub mod recording;
+pub mod refine;
 pub mod sim;
 pub mod trajectory;
 pub mod transform;

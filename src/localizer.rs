@@ -7,8 +7,10 @@ use crate::estimate::{ClusterEstimate, estimate};
 use crate::features::{FeatureIndex, adaptive_radius, feature, heading};
 use crate::layout::{MapNode, Sample, Vote};
 use crate::map::MagneticMap;
+use crate::map::interp::FieldInterpolator;
 use crate::params::Params;
 use crate::recording::Window;
+use crate::refine::{RefineOptions, refine};
 use crate::transform::GravityTransform;
 use crate::vote::cast_votes;
 use nalgebra::Vector3;
@@ -74,6 +76,8 @@ pub struct Localizer {
     origin: Vector3<f64>,
     nodes: Vec<MapNode>,
     index: FeatureIndex,
+    /// The map's local field models, when refinement is on.
+    interp: Option<FieldInterpolator>,
 }
 
 /// Reusable buffers for one thread.
@@ -118,11 +122,15 @@ impl Localizer {
             })
             .collect();
         let index = FeatureIndex::build(&nodes);
+        let interp = params
+            .refine
+            .then(|| FieldInterpolator::new(map, params.lambda));
         Ok(Localizer {
             params: *params,
             origin,
             nodes,
             index,
+            interp,
         })
     }
 
@@ -242,8 +250,36 @@ impl Localizer {
     pub fn locate_batch(&self, windows: &[PreparedWindow]) -> Vec<WindowResult> {
         windows
             .par_iter()
-            .map_init(Scratch::default, |scratch, w| self.locate_prepared(w, scratch))
+            .map_init(Scratch::default, |scratch, w| {
+                self.locate_prepared(w, scratch)
+            })
             .collect()
+    }
+
+    /// Refines `map_from_centred` on the window's field residuals.
+    fn refine(
+        &self,
+        interp: &FieldInterpolator,
+        window: &PreparedWindow,
+        map_from_centred: GravityTransform,
+    ) -> GravityTransform {
+        let points: Vec<(Vector3<f64>, Vector3<f64>)> = window
+            .samples
+            .iter()
+            .map(|s| {
+                let p = Vector3::new(s.px as f64, s.py as f64, s.pz as f64);
+                let (fxy, fz) = (s.fxy as f64, s.fz as f64);
+                (p, Vector3::new(fxy * s.hx as f64, fxy * s.hy as f64, fz))
+            })
+            .collect();
+        let eps = self.params.eps();
+        let options = RefineOptions {
+            huber: self.params.huber,
+            max_shift: 2.0 * eps,
+            max_turn: 2.0 * eps / self.params.yaw_scale,
+            max_iterations: 20,
+        };
+        refine(interp, &points, map_from_centred, &options).transform
     }
 
     /// Turns a cluster estimate, made in the map-origin frame from samples
@@ -258,7 +294,11 @@ impl Localizer {
         let pose = est.map(|e| {
             let map_from_local = GravityTransform::from_translation(self.origin);
             let centred_from_a = GravityTransform::from_translation(-window.origin);
-            map_from_local.compose(&e.transform).compose(&centred_from_a)
+            let mut map_from_centred = map_from_local.compose(&e.transform);
+            if let Some(interp) = &self.interp {
+                map_from_centred = self.refine(interp, window, map_from_centred);
+            }
+            map_from_centred.compose(&centred_from_a)
         });
         WindowResult {
             window: window.index,

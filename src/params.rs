@@ -24,6 +24,11 @@ pub struct Params {
     pub length: f64,
     /// Distance along the path between window starts (m). Contract default: 1.
     pub stride: f64,
+    /// Refine the cluster estimate by least squares on the field residuals
+    /// (see [`crate::refine`]); `false` gives the paper's plain centroid.
+    pub refine: bool,
+    /// Huber threshold of the refinement's robust loss (µT).
+    pub huber: f64,
 }
 
 impl Default for Params {
@@ -37,6 +42,8 @@ impl Default for Params {
             delta_max: 3.0,
             length: 12.0,
             stride: 1.0,
+            refine: true,
+            huber: 2.0,
         }
     }
 }
@@ -53,7 +60,9 @@ impl Params {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(Error::Param(format!("--{name} must be a positive number, got {v}")))
+                Err(Error::Param(format!(
+                    "--{name} must be a positive number, got {v}"
+                )))
             }
         };
         positive("lambda", self.lambda)?;
@@ -62,6 +71,7 @@ impl Params {
         positive("delta-max", self.delta_max)?;
         positive("length", self.length)?;
         positive("stride", self.stride)?;
+        positive("huber", self.huber)?;
         if !(self.alpha.is_finite() && self.alpha >= 0.0) {
             return Err(Error::Param(format!(
                 "--alpha must be a non-negative number, got {}",

@@ -119,9 +119,7 @@ impl Recording {
             let (t0, t1) = odometry.span().unwrap_or((f64::NAN, f64::NAN));
             return Err(Error::input(
                 source,
-                format!(
-                    "no magnetometer sample lies within the odometry's time span [{t0}, {t1}]"
-                ),
+                format!("no magnetometer sample lies within the odometry's time span [{t0}, {t1}]"),
             ));
         }
         let bins = down_sample(&samples, lambda);
@@ -182,9 +180,7 @@ impl Recording {
         let tol = 1e-9;
         let j0 = ((s0 / self.lambda) - tol).ceil().max(0.0) as usize;
         let j1 = (((s1 / self.lambda) + tol).floor() as usize).min(self.bins.len());
-        let absolute: Vec<Measurement> = (j0..j1.max(j0))
-            .filter_map(|j| self.bins[j])
-            .collect();
+        let absolute: Vec<Measurement> = (j0..j1.max(j0)).filter_map(|j| self.bins[j]).collect();
         let origin = if absolute.is_empty() {
             Vector3::zeros()
         } else {
@@ -266,8 +262,8 @@ mod tests {
                 field: Vector3::new(10.0, 0.0, -40.0),
             })
             .collect();
-        let rec = Recording::new(&odo, &mag, &UnitQuaternion::identity(), 0.5, Path::new("m"))
-            .unwrap();
+        let rec =
+            Recording::new(&odo, &mag, &UnitQuaternion::identity(), 0.5, Path::new("m")).unwrap();
         let f = rec.samples[100].field;
         assert!((f.y.atan2(f.x) - yaw).abs() < 1e-9);
         let params = Params::default();
@@ -279,8 +275,8 @@ mod tests {
         let centroid: Vector3<f64> = w.measurements.iter().map(|m| m.position).sum();
         assert!(centroid.norm() < 1e-9);
         // The barycentre is 9 m along the walk.
-        let expected = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
-            * Vector3::new(9.0, 0.0, 1.5);
+        let expected =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * Vector3::new(9.0, 0.0, 1.5);
         assert!((w.origin - expected).norm() < 0.02);
     }
 
@@ -290,7 +286,13 @@ mod tests {
         let poses: Vec<StampedPose> = (0..=250)
             .map(|i| {
                 let t = i as f64 * 0.1;
-                let x = if t < 5.0 { t } else if t < 15.0 { 5.0 } else { t - 10.0 };
+                let x = if t < 5.0 {
+                    t
+                } else if t < 15.0 {
+                    5.0
+                } else {
+                    t - 10.0
+                };
                 StampedPose {
                     t,
                     position: Vector3::new(x, 0.0, 0.0),

@@ -15,7 +15,11 @@ pub fn wrap_angle(angle: f64) -> f64 {
     let wrapped = (angle + PI).rem_euclid(2.0 * PI) - PI;
     // rem_euclid may return exactly 2π for tiny negative inputs due to
     // rounding, which would give +π; fold it back to keep the half-open range.
-    if wrapped >= PI { wrapped - 2.0 * PI } else { wrapped }
+    if wrapped >= PI {
+        wrapped - 2.0 * PI
+    } else {
+        wrapped
+    }
 }
 
 /// The signed smallest difference `a - b` between two angles, in `[-π, π)`.

@@ -61,7 +61,13 @@ pub fn cast_votes(
 /// In f32, like the votes: DBSCAN's distances are defined on these values.
 #[inline]
 pub fn embed(vote: &Vote, yaw_scale: f32) -> [f32; 5] {
-    [vote.x, vote.y, vote.z, yaw_scale * vote.c, yaw_scale * vote.s]
+    [
+        vote.x,
+        vote.y,
+        vote.z,
+        yaw_scale * vote.c,
+        yaw_scale * vote.s,
+    ]
 }
 
 #[cfg(test)]

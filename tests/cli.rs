@@ -22,8 +22,17 @@ fn p(path: &Path) -> &str {
 
 fn locate(files: &ScenarioFiles, out: &Path, extra: &[&str]) -> Output {
     let mut args = vec![
-        "locate", "--map", p(&files.map), "--odometry", p(&files.odometry), "--mag", p(&files.mag),
-        "--out", p(out), "--backend", "cpu",
+        "locate",
+        "--map",
+        p(&files.map),
+        "--odometry",
+        p(&files.odometry),
+        "--mag",
+        p(&files.mag),
+        "--out",
+        p(out),
+        "--backend",
+        "cpu",
     ];
     args.extend_from_slice(extra);
     maght(&args)
@@ -42,7 +51,12 @@ fn locate_then_eval_on_the_contract_files() {
     // the original odometry frame.
     let text = std::fs::read_to_string(&out).unwrap();
     let mut lines = text.lines();
-    assert!(lines.next().unwrap().starts_with("window,t_start,t_end,status,x,y,z,yaw"));
+    assert!(
+        lines
+            .next()
+            .unwrap()
+            .starts_with("window,t_start,t_end,status,x,y,z,yaw")
+    );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 60);
     let mut found = 0;
@@ -67,13 +81,23 @@ fn locate_then_eval_on_the_contract_files() {
 
     let json = dir.path().join("eval.json");
     let o = maght(&[
-        "eval", "--results", p(&out), "--ground-truth", p(&files.ground_truth), "--odometry",
-        p(&files.odometry), "--map", p(&files.map), "--json", p(&json),
+        "eval",
+        "--results",
+        p(&out),
+        "--ground-truth",
+        p(&files.ground_truth),
+        "--odometry",
+        p(&files.odometry),
+        "--map",
+        p(&files.map),
+        "--json",
+        p(&json),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("recall") && stdout.contains("precision"));
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(report["windows"], 60);
     assert_eq!(report["inside"], 60);
     assert!(report["recall"].as_f64().unwrap() >= 0.9);
@@ -93,7 +117,11 @@ fn locate_then_eval_on_the_contract_files() {
         .iter()
         .filter(|e| (gt.interpolate(e.t).unwrap().position - e.position).norm() < 0.5)
         .count();
-    assert!(close * 10 >= est.poses.len() * 9, "{close} of {}", est.poses.len());
+    assert!(
+        close * 10 >= est.poses.len() * 9,
+        "{close} of {}",
+        est.poses.len()
+    );
 }
 
 #[test]
@@ -120,7 +148,11 @@ fn bad_input(which: fn(&ScenarioFiles) -> &PathBuf, content: &str, expect: &str)
     assert!(stderr.contains(expect), "expected '{expect}' in: {stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(!out.exists(), "a results file was written");
-    let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains("tmp")).collect();
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains("tmp"))
+        .collect();
     assert!(leftovers.is_empty(), "temporary files left behind");
 }
 
@@ -136,22 +168,38 @@ fn odo_of(f: &ScenarioFiles) -> &PathBuf {
 
 #[test]
 fn malformed_line() {
-    bad_input(map_of, "x,y,z,mx,my,mz\n0,0,0,1,2,3\n0,1,0,1,two,3\n", "map.csv:3: field 'my': 'two' is not a number");
+    bad_input(
+        map_of,
+        "x,y,z,mx,my,mz\n0,0,0,1,2,3\n0,1,0,1,two,3\n",
+        "map.csv:3: field 'my': 'two' is not a number",
+    );
 }
 
 #[test]
 fn nan_value() {
-    bad_input(mag_of, "t,mx,my,mz\n0.0,1,2,3\n0.01,NaN,2,3\n", "mag.csv:3: field 'mx': 'NaN' is not a finite number");
+    bad_input(
+        mag_of,
+        "t,mx,my,mz\n0.0,1,2,3\n0.01,NaN,2,3\n",
+        "mag.csv:3: field 'mx': 'NaN' is not a finite number",
+    );
 }
 
 #[test]
 fn missing_column() {
-    bad_input(odo_of, "0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 1\n", "odo.tum:2: expected 8 fields");
+    bad_input(
+        odo_of,
+        "0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 1\n",
+        "odo.tum:2: expected 8 fields",
+    );
 }
 
 #[test]
 fn wrong_header() {
-    bad_input(map_of, "x,y,z,bx,by,bz\n0,0,0,1,2,3\n", "map.csv:1: wrong header");
+    bad_input(
+        map_of,
+        "x,y,z,bx,by,bz\n0,0,0,1,2,3\n",
+        "map.csv:1: wrong header",
+    );
 }
 
 #[test]
@@ -163,14 +211,24 @@ fn empty_file() {
 
 #[test]
 fn non_monotonic_timestamps() {
-    bad_input(mag_of, "t,mx,my,mz\n0.0,1,2,3\n0.02,1,2,3\n0.01,1,2,3\n", "mag.csv:4: timestamp 0.01 is not after");
-    bad_input(odo_of, "0.0 0 0 0 0 0 0 1\n0.0 1 0 0 0 0 0 1\n", "odo.tum:2: timestamp");
+    bad_input(
+        mag_of,
+        "t,mx,my,mz\n0.0,1,2,3\n0.02,1,2,3\n0.01,1,2,3\n",
+        "mag.csv:4: timestamp 0.01 is not after",
+    );
+    bad_input(
+        odo_of,
+        "0.0 0 0 0 0 0 0 1\n0.0 1 0 0 0 0 0 1\n",
+        "odo.tum:2: timestamp",
+    );
 }
 
 #[test]
 fn too_short_recording() {
     // 5 m of walking: shorter than one 12 m window.
-    let odo: String = (0..=50).map(|i| format!("{} {} 0 1.2 0 0 0 1\n", i as f64 * 0.1, i as f64 * 0.1)).collect();
+    let odo: String = (0..=50)
+        .map(|i| format!("{} {} 0 1.2 0 0 0 1\n", i as f64 * 0.1, i as f64 * 0.1))
+        .collect();
     bad_input(odo_of, &odo, "recording too short");
 }
 
@@ -204,8 +262,20 @@ fn eval_rejects_a_bad_results_file() {
     let dir = tempfile::tempdir().unwrap();
     let files = scenario(dir.path());
     let res = dir.path().join("r.csv");
-    std::fs::write(&res, "window,t_start,t_end,status,x,y,z,yaw\n0,1,2,maybe,,,,\n").unwrap();
-    let o = maght(&["eval", "--results", p(&res), "--ground-truth", p(&files.ground_truth), "--odometry", p(&files.odometry)]);
+    std::fs::write(
+        &res,
+        "window,t_start,t_end,status,x,y,z,yaw\n0,1,2,maybe,,,,\n",
+    )
+    .unwrap();
+    let o = maght(&[
+        "eval",
+        "--results",
+        p(&res),
+        "--ground-truth",
+        p(&files.ground_truth),
+        "--odometry",
+        p(&files.odometry),
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("r.csv:2: field 'status'"));
 }

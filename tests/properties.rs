@@ -10,7 +10,12 @@ use proptest::prelude::*;
 use std::f64::consts::PI;
 
 fn transform() -> impl Strategy<Value = GravityTransform> {
-    (-100.0..100.0f64, -100.0..100.0f64, -10.0..10.0f64, -10.0..10.0f64)
+    (
+        -100.0..100.0f64,
+        -100.0..100.0f64,
+        -10.0..10.0f64,
+        -10.0..10.0f64,
+    )
         .prop_map(|(x, y, z, yaw)| GravityTransform::new(x, y, z, yaw))
 }
 
@@ -147,7 +152,13 @@ fn dbscan_sparse_layout_equals_brute_force() {
         let (x, y) = ((f * 37.1) % 500.0, (f * 91.7) % 500.0);
         for j in 0..(i % 12) {
             let a = 3.1 + 0.01 * j as f32;
-            votes.push(Vote { x: x + 0.05 * j as f32, y, z: 0.0, c: a.cos(), s: a.sin() });
+            votes.push(Vote {
+                x: x + 0.05 * j as f32,
+                y,
+                z: 0.0,
+                c: a.cos(),
+                s: a.sin(),
+            });
         }
     }
     let pts = embed_all(&votes, 5.0);
@@ -162,8 +173,18 @@ fn dbscan_sparse_layout_equals_brute_force() {
 fn dbscan_joins_clusters_across_the_yaw_cut() {
     let votes: Vec<Vote> = (0..20)
         .map(|i| {
-            let a = if i % 2 == 0 { PI as f32 - 0.01 } else { -(PI as f32) + 0.01 };
-            Vote { x: 0.01 * i as f32, y: 0.0, z: 0.0, c: a.cos(), s: a.sin() }
+            let a = if i % 2 == 0 {
+                PI as f32 - 0.01
+            } else {
+                -(PI as f32) + 0.01
+            };
+            Vote {
+                x: 0.01 * i as f32,
+                y: 0.0,
+                z: 0.0,
+                c: a.cos(),
+                s: a.sin(),
+            }
         })
         .collect();
     let c = dbscan_points(&embed_all(&votes, 5.0), 0.5, 8);

@@ -29,11 +29,9 @@ impl Ui {
         }
         let bar = ProgressBar::new(len);
         bar.set_style(
-            ProgressStyle::with_template(
-                "{msg} [{bar:30}] {pos}/{len} ({per_sec}, eta {eta})",
-            )
-            .expect("static template")
-            .progress_chars("=> "),
+            ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} ({per_sec}, eta {eta})")
+                .expect("static template")
+                .progress_chars("=> "),
         );
         bar.set_message(what.to_string());
         bar
@@ -68,6 +66,22 @@ pub struct ParamArgs {
     /// Path length between window starts (m).
     #[arg(long, default_value_t = Params::default().stride)]
     pub stride: f64,
+    /// Refinement of the cluster estimate on the field residuals (off: the
+    /// paper's plain centroid).
+    #[arg(long, value_enum, default_value_t = Switch::On)]
+    pub refine: Switch,
+    /// Huber threshold of the refinement's robust loss (µT).
+    #[arg(long, default_value_t = Params::default().huber)]
+    pub huber: f64,
+}
+
+/// An on/off flag value.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Switch {
+    /// Enabled.
+    On,
+    /// Disabled.
+    Off,
 }
 
 impl ParamArgs {
@@ -82,6 +96,8 @@ impl ParamArgs {
             delta_max: self.delta_max,
             length: self.length,
             stride: self.stride,
+            refine: self.refine == Switch::On,
+            huber: self.huber,
         };
         p.validate()?;
         Ok(p)
@@ -109,7 +125,9 @@ pub fn parse_quaternion(text: &str) -> Result<UnitQuaternion<f64>, String> {
 pub fn set_jobs(jobs: usize) -> Result<()> {
     if jobs > 0 {
         // Ignore the error raised when a pool already exists (tests calling twice).
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(jobs).build_global();
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(jobs)
+            .build_global();
     }
     Ok(())
 }

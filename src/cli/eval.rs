@@ -64,7 +64,11 @@ pub fn run(args: EvalArgs, ui: &Ui) -> Result<()> {
     if let Some(path) = &args.per_window {
         maght::io::write_atomic(path, |w| {
             let io = |e| maght::Error::io(path, e);
-            writeln!(w, "window,found,inside,correct,translation_error,yaw_error_deg").map_err(io)?;
+            writeln!(
+                w,
+                "window,found,inside,correct,translation_error,yaw_error_deg"
+            )
+            .map_err(io)?;
             for e in &per_window {
                 let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
                 writeln!(

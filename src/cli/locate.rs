@@ -68,7 +68,9 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
             "the GPU backend is not built into this version; use --backend cpu".into()
         ));
     }
-    let windows: Vec<_> = (0..n).map(|k| localizer.prepare(&recording.window(k, &params))).collect();
+    let windows: Vec<_> = (0..n)
+        .map(|k| localizer.prepare(&recording.window(k, &params)))
+        .collect();
     let t_locate = Instant::now();
     let bar = ui.progress(n as u64, "locate");
     let mut out = Vec::with_capacity(n);

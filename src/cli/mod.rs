@@ -1,8 +1,8 @@
 //! Subcommands of `maght`.
 
+mod common;
 mod eval;
 mod locate;
-mod common;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

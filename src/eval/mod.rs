@@ -12,10 +12,10 @@
 
 pub mod metrics;
 
+use crate::io::results::ResultRow;
 use crate::map::MagneticMap;
 use crate::trajectory::Trajectory;
 use crate::transform::{GravityTransform, angle_diff};
-use crate::io::results::ResultRow;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -247,7 +247,11 @@ impl EvalReport {
         let mut s = String::new();
         let line = |s: &mut String, k: &str, v: String| s.push_str(&format!("{k:<28}{v}\n"));
         line(&mut s, "windows", self.windows.to_string());
-        line(&mut s, "evaluated (ground truth)", self.evaluated.to_string());
+        line(
+            &mut s,
+            "evaluated (ground truth)",
+            self.evaluated.to_string(),
+        );
         line(&mut s, "inside map", self.inside.to_string());
         line(&mut s, "found", self.found.to_string());
         line(&mut s, "correct", self.correct.to_string());
@@ -255,7 +259,10 @@ impl EvalReport {
         line(&mut s, "recall", format!("{:.4}", self.recall));
         line(&mut s, "precision", format!("{:.4}", self.precision));
         s.push_str("\nerrors of correct windows   median     mean     rmse      std      max\n");
-        for (name, st) in [("translation (m)", &self.translation), ("yaw (deg)", &self.yaw_deg)] {
+        for (name, st) in [
+            ("translation (m)", &self.translation),
+            ("yaw (deg)", &self.yaw_deg),
+        ] {
             s.push_str(&format!(
                 "  {name:<26}{:>6.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}\n",
                 st.median, st.mean, st.rmse, st.std, st.max

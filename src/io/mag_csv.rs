@@ -20,7 +20,10 @@ pub fn read_mag(path: &Path) -> Result<Vec<MagSample>> {
     };
     let (rows, _) = read_table(path, &format)?;
     if rows.is_empty() {
-        return Err(Error::input(path, "no magnetometer samples (only a header line)"));
+        return Err(Error::input(
+            path,
+            "no magnetometer samples (only a header line)",
+        ));
     }
     check_increasing_time(path, &rows)?;
     Ok(rows
@@ -40,7 +43,11 @@ pub fn write_mag(path: &Path, samples: &[MagSample]) -> Result<()> {
 fn write_mag_to(w: &mut dyn Write, samples: &[MagSample]) -> std::io::Result<()> {
     writeln!(w, "t,mx,my,mz")?;
     for s in samples {
-        writeln!(w, "{},{:.6},{:.6},{:.6}", s.t, s.field.x, s.field.y, s.field.z)?;
+        writeln!(
+            w,
+            "{},{:.6},{:.6},{:.6}",
+            s.t, s.field.x, s.field.y, s.field.z
+        )?;
     }
     Ok(())
 }

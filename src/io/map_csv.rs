@@ -22,7 +22,10 @@ pub fn read_map(path: &Path) -> Result<MagneticMap> {
     };
     let (rows, optional) = read_table(path, &format)?;
     if rows.is_empty() {
-        return Err(Error::input(path, "the map has no nodes (only a header line)"));
+        return Err(Error::input(
+            path,
+            "the map has no nodes (only a header line)",
+        ));
     }
     let mut map = MagneticMap::default();
     let mut std = Vec::new();
@@ -32,7 +35,11 @@ pub fn read_map(path: &Path) -> Result<MagneticMap> {
         map.fields.push(Vector3::new(v[3], v[4], v[5]));
         if optional > 0 {
             if v[6] < 0.0 {
-                return Err(Error::parse(path, row.line, "field 'std': must not be negative"));
+                return Err(Error::parse(
+                    path,
+                    row.line,
+                    "field 'std': must not be negative",
+                ));
             }
             std.push(v[6]);
         }
@@ -55,7 +62,11 @@ fn write_map_to(w: &mut dyn Write, map: &MagneticMap) -> std::io::Result<()> {
     }
     for i in 0..map.len() {
         let (p, m) = (map.positions[i], map.fields[i]);
-        write!(w, "{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}", p.x, p.y, p.z, m.x, m.y, m.z)?;
+        write!(
+            w,
+            "{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
+            p.x, p.y, p.z, m.x, m.y, m.z
+        )?;
         match &map.std {
             Some(s) => writeln!(w, ",{:.6}", s[i])?,
             None => writeln!(w)?,

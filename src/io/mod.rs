@@ -5,8 +5,8 @@
 //! does not know: the exact headers, finite numbers, monotonic timestamps and
 //! error messages that name the file, the line and the field.
 
-pub mod map_csv;
 pub mod mag_csv;
+pub mod map_csv;
 pub mod results;
 pub mod tum;
 
@@ -47,10 +47,18 @@ pub(crate) fn open(path: &Path) -> Result<File> {
 pub(crate) fn parse_number(path: &Path, line: u64, column: &str, text: &str) -> Result<f64> {
     let text = text.trim();
     if text.is_empty() {
-        return Err(Error::parse(path, line, format!("field '{column}' is empty")));
+        return Err(Error::parse(
+            path,
+            line,
+            format!("field '{column}' is empty"),
+        ));
     }
     let value: f64 = text.parse().map_err(|_| {
-        Error::parse(path, line, format!("field '{column}': '{text}' is not a number"))
+        Error::parse(
+            path,
+            line,
+            format!("field '{column}': '{text}' is not a number"),
+        )
     })?;
     if !value.is_finite() {
         return Err(Error::parse(
@@ -126,7 +134,13 @@ pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<Numer
             ));
         }
         let mut values = Vec::with_capacity(wanted);
-        for (i, name) in format.columns.iter().chain(format.optional).take(wanted).enumerate() {
+        for (i, name) in format
+            .columns
+            .iter()
+            .chain(format.optional)
+            .take(wanted)
+            .enumerate()
+        {
             let text = record.get(i).unwrap_or("");
             values.push(parse_number(path, line, name, text)?);
         }
@@ -139,7 +153,9 @@ fn csv_error(path: &Path, e: csv::Error) -> Error {
     let line = e.position().map_or(0, |p| p.line());
     match e.into_kind() {
         csv::ErrorKind::Io(io) => Error::io(path, io),
-        csv::ErrorKind::Utf8 { err, .. } => Error::parse(path, line, format!("not UTF-8 text: {err}")),
+        csv::ErrorKind::Utf8 { err, .. } => {
+            Error::parse(path, line, format!("not UTF-8 text: {err}"))
+        }
         other => Error::parse(path, line, format!("{other:?}")),
     }
 }
@@ -178,7 +194,9 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()
         let file = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
         let mut w = BufWriter::new(file);
         write(&mut w)?;
-        let file = w.into_inner().map_err(|e| Error::io(&tmp, e.into_error()))?;
+        let file = w
+            .into_inner()
+            .map_err(|e| Error::io(&tmp, e.into_error()))?;
         file.sync_all().map_err(|e| Error::io(&tmp, e))?;
         std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
     })();

@@ -63,7 +63,11 @@ pub fn write_row(w: &mut dyn Write, r: &WindowResult) -> std::io::Result<()> {
         Some(p) => write!(w, "found,{:.6},{:.6},{:.6},{:.6}", p.x, p.y, p.z, p.yaw)?,
         None => write!(w, "none,,,,")?,
     }
-    writeln!(w, ",{},{},{},{}", r.samples, r.votes, r.cluster_size, r.runner_up)
+    writeln!(
+        w,
+        ",{},{},{},{}",
+        r.samples, r.votes, r.cluster_size, r.runner_up
+    )
 }
 
 /// Reads a results CSV (extra columns are ignored).
@@ -82,7 +86,10 @@ pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
         return Err(Error::parse(
             path,
             1,
-            format!("wrong header: expected it to start with '{}'", REQUIRED.join(",")),
+            format!(
+                "wrong header: expected it to start with '{}'",
+                REQUIRED.join(",")
+            ),
         ));
     }
     let mut rows = Vec::new();
@@ -96,11 +103,19 @@ pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
             return Err(Error::parse(
                 path,
                 line,
-                format!("expected at least {} fields, found {}", REQUIRED.len(), record.len()),
+                format!(
+                    "expected at least {} fields, found {}",
+                    REQUIRED.len(),
+                    record.len()
+                ),
             ));
         }
         let window = record[0].trim().parse::<usize>().map_err(|_| {
-            Error::parse(path, line, format!("field 'window': '{}' is not an index", &record[0]))
+            Error::parse(
+                path,
+                line,
+                format!("field 'window': '{}' is not an index", &record[0]),
+            )
         })?;
         let t_start = parse_number(path, line, "t_start", &record[1])?;
         let t_end = parse_number(path, line, "t_end", &record[2])?;

@@ -8,6 +8,8 @@
 //! halves the vertical step at the same node count, giving the BCO lattice of
 //! parameters (λ√2, λ√2, λ).
 
+pub mod interp;
+
 use nalgebra::Vector3;
 
 /// A magnetic map: nodes in `w` and the field at each node (µT).
@@ -46,9 +48,11 @@ impl MagneticMap {
     /// Axis-aligned bounding box `(min, max)` of the nodes, `None` when empty.
     pub fn bounds(&self) -> Option<(Vector3<f64>, Vector3<f64>)> {
         let first = *self.positions.first()?;
-        Some(self.positions.iter().fold((first, first), |(lo, hi), p| {
-            (lo.inf(p), hi.sup(p))
-        }))
+        Some(
+            self.positions
+                .iter()
+                .fold((first, first), |(lo, hi), p| (lo.inf(p), hi.sup(p))),
+        )
     }
 
     /// A map with the nodes for which `keep(index)` holds.
@@ -57,7 +61,10 @@ impl MagneticMap {
         MagneticMap {
             positions: idx.iter().map(|&i| self.positions[i]).collect(),
             fields: idx.iter().map(|&i| self.fields[i]).collect(),
-            std: self.std.as_ref().map(|s| idx.iter().map(|&i| s[i]).collect()),
+            std: self
+                .std
+                .as_ref()
+                .map(|s| idx.iter().map(|&i| s[i]).collect()),
         }
     }
 }
