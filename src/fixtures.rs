@@ -186,9 +186,21 @@ pub fn oracle(seed: u64, map_from_odom: GravityTransform) -> Scenario {
 /// magnetometer at 100 Hz. A 32 m room has a map of about 11 000 nodes,
 /// the size of the paper's corridor map.
 pub fn room(seed: u64, size: f64, seconds: f64, map_from_odom: GravityTransform) -> Scenario {
-    let field = dipole_field(seed, size, (size * size / 10.0).round() as usize);
+    room_walk(seed, seed, size, seconds, map_from_odom)
+}
+
+/// Like [`room`], with the walk drawn from its own seed: several walks
+/// through one room share one map.
+pub fn room_walk(
+    field_seed: u64,
+    walk_seed: u64,
+    size: f64,
+    seconds: f64,
+    map_from_odom: GravityTransform,
+) -> Scenario {
+    let field = dipole_field(field_seed, size, (size * size / 10.0).round() as usize);
     let map = lattice_map(&field, size, (0.75, 1.75), 0.5);
-    let ground_truth = walk(seed, size, seconds, 30.0);
+    let ground_truth = walk(walk_seed, size, seconds, 30.0);
     let odometry = to_odometry(&ground_truth, &map_from_odom);
     let mag = magnetometer(&field, &ground_truth, 100.0);
     Scenario {

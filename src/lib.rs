@@ -20,6 +20,7 @@
 //!
 //! File formats are in [`io`], evaluation in [`eval`].
 
+pub mod batch;
 pub mod cluster;
 pub mod error;
 pub mod estimate;

@@ -132,6 +132,42 @@ pub fn set_jobs(jobs: usize) -> Result<()> {
     Ok(())
 }
 
+/// The localizer backend for `kind`: the CPU reference for `cpu` (and, until
+/// a GPU backend is built in, for `auto`).
+pub fn open_backend<'a>(
+    kind: maght::Backend,
+    localizer: &'a maght::Localizer,
+    ui: &Ui,
+) -> Result<Box<dyn maght::localizer::BatchLocalizer + 'a>> {
+    match kind {
+        maght::Backend::Gpu => Err(maght::Error::Gpu(
+            "the GPU backend is not built into this version; use --backend cpu".into(),
+        )
+        .into()),
+        maght::Backend::Cpu | maght::Backend::Auto => {
+            let backend: Box<dyn maght::localizer::BatchLocalizer> =
+                Box::new(CpuBackend(localizer));
+            ui.info(format!("backend: {}", backend.describe()));
+            Ok(backend)
+        }
+    }
+}
+
+/// The CPU localizer behind a reference.
+struct CpuBackend<'a>(&'a maght::Localizer);
+
+impl maght::localizer::BatchLocalizer for CpuBackend<'_> {
+    fn locate_batch(
+        &self,
+        windows: &[maght::PreparedWindow],
+    ) -> maght::Result<Vec<maght::WindowResult>> {
+        maght::localizer::BatchLocalizer::locate_batch(self.0, windows)
+    }
+    fn describe(&self) -> String {
+        self.0.describe()
+    }
+}
+
 /// Writes a JSON value to a file, atomically.
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value)?;

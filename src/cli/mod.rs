@@ -1,5 +1,6 @@
 //! Subcommands of `maght`.
 
+mod batch;
 mod common;
 mod eval;
 mod locate;
@@ -23,6 +24,9 @@ enum Command {
     /// Localize every window of a recording in a magnetic map.
     #[command(allow_negative_numbers = true)]
     Locate(locate::LocateArgs),
+    /// Localize many recordings (a manifest) against one map, resumably.
+    #[command(allow_negative_numbers = true)]
+    Batch(batch::BatchArgs),
     /// Score a results file against ground truth.
     #[command(allow_negative_numbers = true)]
     Eval(eval::EvalArgs),
@@ -34,11 +38,12 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let ui = common::Ui { quiet: cli.quiet };
     let result = match cli.command {
-        Command::Locate(args) => locate::run(args, &ui),
-        Command::Eval(args) => eval::run(args, &ui),
+        Command::Locate(args) => locate::run(args, &ui).map(|()| ExitCode::SUCCESS),
+        Command::Batch(args) => batch::run(args, &ui),
+        Command::Eval(args) => eval::run(args, &ui).map(|()| ExitCode::SUCCESS),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             let input = e

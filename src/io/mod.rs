@@ -39,7 +39,7 @@ pub(crate) struct TableFormat<'a> {
 }
 
 /// Opens a file for reading, with the path in the error.
-pub(crate) fn open(path: &Path) -> Result<File> {
+pub fn open(path: &Path) -> Result<File> {
     File::open(path).map_err(|e| Error::io(path, e))
 }
 

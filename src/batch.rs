@@ -1,0 +1,445 @@
+//! Bulk relocalization: many recordings against one map, streamed in
+//! chunks of windows so memory does not grow with the dataset, written
+//! atomically per recording so that an interrupted run can resume.
+//!
+//! The manifest is a CSV with header `name,odometry,mag,ground_truth`
+//! (`ground_truth` may be empty) and an optional `body_from_mag` column
+//! (`qx qy qz qw`, space-separated). Relative paths are relative to the
+//! manifest's folder. Each recording's results go to `DIR/<name>.csv` in the
+//! contract's results format — byte for byte what `maght locate` writes for
+//! the same recording — and one summary row per recording to
+//! `DIR/summary.csv` and `DIR/summary.json`.
+
+use crate::error::{Error, Result};
+use crate::eval::{EvalOptions, Stats, evaluate};
+use crate::io::{mag_csv, open, results, tum, write_atomic};
+use crate::localizer::{BatchLocalizer, Localizer};
+use crate::map::MagneticMap;
+use crate::params::Params;
+use crate::recording::Recording;
+use nalgebra::{Quaternion, UnitQuaternion};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// One recording of a manifest.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ManifestEntry {
+    /// The recording's name: its results file is `<name>.csv`.
+    pub name: String,
+    /// Odometry (TUM).
+    pub odometry: PathBuf,
+    /// Magnetometer CSV.
+    pub mag: PathBuf,
+    /// Ground truth (TUM), when known.
+    pub ground_truth: Option<PathBuf>,
+    /// Body-from-magnetometer rotation (identity unless given).
+    pub body_from_mag: UnitQuaternion<f64>,
+    /// The manifest line it came from.
+    pub line: u64,
+}
+
+/// Reads a manifest. A malformed manifest (header, duplicate or unsafe
+/// names, bad rotation) is an error naming its line; missing recording
+/// files are not checked here: they fail that recording only.
+pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>> {
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(std::io::BufReader::new(open(path)?));
+    let mut records = reader.records();
+    let header = match records.next() {
+        None => return Err(Error::input(path, "empty manifest (no header line)")),
+        Some(r) => r.map_err(|e| Error::parse(path, 1, e.to_string()))?,
+    };
+    let names: Vec<&str> = header.iter().map(str::trim).collect();
+    const REQUIRED: [&str; 4] = ["name", "odometry", "mag", "ground_truth"];
+    if names.len() < 4 || names[..4] != REQUIRED {
+        return Err(Error::parse(
+            path,
+            1,
+            format!(
+                "wrong header: expected it to start with '{}'",
+                REQUIRED.join(",")
+            ),
+        ));
+    }
+    let extrinsic_col = names.iter().position(|&n| n == "body_from_mag");
+    let resolve = |s: &str| {
+        let p = PathBuf::from(s.trim());
+        if p.is_absolute() { p } else { base.join(p) }
+    };
+    let mut entries: Vec<ManifestEntry> = Vec::new();
+    for record in records {
+        let record = record.map_err(|e| {
+            let line = e.position().map_or(0, |p| p.line());
+            Error::parse(path, line, e.to_string())
+        })?;
+        let line = record.position().map_or(0, |p| p.line());
+        if record.len() == 1 && record[0].trim().is_empty() {
+            continue;
+        }
+        if record.len() < 3 {
+            return Err(Error::parse(
+                path,
+                line,
+                format!(
+                    "expected at least 3 fields (name,odometry,mag), found {}",
+                    record.len()
+                ),
+            ));
+        }
+        let name = record[0].trim().to_string();
+        let safe = !name.is_empty()
+            && !name.starts_with('.')
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+        if !safe {
+            return Err(Error::parse(
+                path,
+                line,
+                format!(
+                    "field 'name': '{name}' must be letters, digits, '-', '_' or '.' (it names the results file)"
+                ),
+            ));
+        }
+        if name == "summary" || name == "batch" {
+            return Err(Error::parse(
+                path,
+                line,
+                format!("field 'name': '{name}' is reserved"),
+            ));
+        }
+        if let Some(prev) = entries.iter().find(|e| e.name == name) {
+            return Err(Error::parse(
+                path,
+                line,
+                format!("field 'name': '{name}' already used on line {}", prev.line),
+            ));
+        }
+        for (i, col) in [(1, "odometry"), (2, "mag")] {
+            if record[i].trim().is_empty() {
+                return Err(Error::parse(path, line, format!("field '{col}' is empty")));
+            }
+        }
+        let ground_truth = record
+            .get(3)
+            .map(str::trim)
+            .filter(|s| !s.is_empty())
+            .map(resolve);
+        let body_from_mag = match extrinsic_col.and_then(|c| record.get(c)).map(str::trim) {
+            None | Some("") => UnitQuaternion::identity(),
+            Some(text) => parse_rotation(text)
+                .map_err(|m| Error::parse(path, line, format!("field 'body_from_mag': {m}")))?,
+        };
+        entries.push(ManifestEntry {
+            name,
+            odometry: resolve(&record[1]),
+            mag: resolve(&record[2]),
+            ground_truth,
+            body_from_mag,
+            line,
+        });
+    }
+    if entries.is_empty() {
+        return Err(Error::input(path, "the manifest lists no recordings"));
+    }
+    Ok(entries)
+}
+
+fn parse_rotation(text: &str) -> std::result::Result<UnitQuaternion<f64>, String> {
+    let v: Vec<f64> = text
+        .split_whitespace()
+        .map(str::parse::<f64>)
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| format!("'{text}' is not four numbers 'qx qy qz qw'"))?;
+    if v.len() != 4 || v.iter().any(|x| !x.is_finite()) {
+        return Err(format!("'{text}' is not four finite numbers 'qx qy qz qw'"));
+    }
+    let q = Quaternion::new(v[3], v[0], v[1], v[2]);
+    if q.norm() < 1e-6 {
+        return Err("the quaternion is zero".into());
+    }
+    Ok(UnitQuaternion::from_quaternion(q))
+}
+
+/// Settings of a batch run.
+#[derive(Debug, Clone)]
+pub struct BatchOptions {
+    /// Output folder.
+    pub out_dir: PathBuf,
+    /// Windows localized per chunk: memory is bounded by this, not by the
+    /// length of the recordings.
+    pub chunk_windows: usize,
+    /// Skip recordings whose results file already exists.
+    pub resume: bool,
+    /// Stop at the first recording that fails.
+    pub fail_fast: bool,
+    /// The evaluation settings for recordings with ground truth.
+    pub eval: EvalOptions,
+}
+
+/// Error statistics of one recording, when it has ground truth.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RecordingEval {
+    /// Windows inside the map.
+    pub inside: usize,
+    /// Correct windows.
+    pub correct: usize,
+    /// correct / inside.
+    pub recall: f64,
+    /// correct / found.
+    pub precision: f64,
+    /// Translation error of correct windows (m).
+    pub translation: Stats,
+    /// Yaw error of correct windows (degrees).
+    pub yaw_deg: Stats,
+}
+
+/// One row of the summary.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RecordingSummary {
+    /// The recording's name.
+    pub name: String,
+    /// `ok` or `failed`.
+    pub status: &'static str,
+    /// Why it failed.
+    pub error: Option<String>,
+    /// Windows localized.
+    pub windows: usize,
+    /// Windows found.
+    pub found: usize,
+    /// Evaluation against ground truth, when the manifest gives one.
+    pub eval: Option<RecordingEval>,
+}
+
+/// Progress of a batch, reported after every chunk.
+pub trait Progress: Sync {
+    /// `windows` more windows are done.
+    fn windows_done(&self, windows: usize);
+    /// A recording starts.
+    fn recording(&self, name: &str, index: usize, total: usize);
+}
+
+/// A [`Progress`] that reports nothing.
+pub struct Silent;
+
+impl Progress for Silent {
+    fn windows_done(&self, _: usize) {}
+    fn recording(&self, _: &str, _: usize, _: usize) {}
+}
+
+/// The configuration recorded in `DIR/batch.json`, compared on `--resume`
+/// so that results made with another map or other parameters are never
+/// mixed into a run.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+struct BatchConfig {
+    map: String,
+    map_bytes: u64,
+    params: Params,
+}
+
+/// Runs a batch. `prepare` turns windows into samples; `backend` localizes
+/// them. Returns the summary rows (also written to `summary.csv` and
+/// `summary.json`).
+pub fn run_batch(
+    prepare: &Localizer,
+    backend: &dyn BatchLocalizer,
+    map: &MagneticMap,
+    map_path: &Path,
+    entries: &[ManifestEntry],
+    options: &BatchOptions,
+    progress: &dyn Progress,
+) -> Result<Vec<RecordingSummary>> {
+    let dir = &options.out_dir;
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let params = *prepare.params();
+    let config = BatchConfig {
+        map: map_path.display().to_string(),
+        map_bytes: std::fs::metadata(map_path).map(|m| m.len()).unwrap_or(0),
+        params,
+    };
+    let config_path = dir.join("batch.json");
+    if options.resume && config_path.exists() {
+        let old: BatchConfig = std::fs::read_to_string(&config_path)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .ok_or_else(|| Error::input(&config_path, "unreadable batch configuration"))?;
+        if old != config {
+            return Err(Error::input(
+                &config_path,
+                "this folder holds results made with another map or other parameters; \
+                 use a new --out, or run without --resume to overwrite",
+            ));
+        }
+    }
+    let text = serde_json::to_string_pretty(&config).map_err(|e| Error::Param(e.to_string()))?;
+    write_atomic(&config_path, |w| {
+        w.write_all(text.as_bytes())
+            .map_err(|e| Error::io(&config_path, e))
+    })?;
+
+    let mut summaries = Vec::with_capacity(entries.len());
+    for (i, entry) in entries.iter().enumerate() {
+        progress.recording(&entry.name, i, entries.len());
+        let out = dir.join(format!("{}.csv", entry.name));
+        let outcome = if options.resume && out.exists() {
+            Ok(())
+        } else {
+            locate_recording(
+                prepare,
+                backend,
+                entry,
+                &out,
+                options.chunk_windows,
+                progress,
+            )
+        };
+        let summary =
+            match outcome.and_then(|()| summarize_recording(entry, &out, map, &options.eval)) {
+                Ok(s) => s,
+                Err(e) => RecordingSummary {
+                    name: entry.name.clone(),
+                    status: "failed",
+                    error: Some(e.to_string()),
+                    windows: 0,
+                    found: 0,
+                    eval: None,
+                },
+            };
+        let failed = summary.status == "failed";
+        summaries.push(summary);
+        if failed && options.fail_fast {
+            break;
+        }
+    }
+    write_summary(dir, &summaries)?;
+    Ok(summaries)
+}
+
+/// Localizes one recording into `out`, streaming chunks of windows into a
+/// temporary file that is renamed into place once complete.
+pub fn locate_recording(
+    prepare: &Localizer,
+    backend: &dyn BatchLocalizer,
+    entry: &ManifestEntry,
+    out: &Path,
+    chunk_windows: usize,
+    progress: &dyn Progress,
+) -> Result<()> {
+    let params = *prepare.params();
+    let odometry = tum::read_tum(&entry.odometry)?;
+    let mag = mag_csv::read_mag(&entry.mag)?;
+    let recording = Recording::new(
+        &odometry,
+        &mag,
+        &entry.body_from_mag,
+        params.lambda,
+        &entry.mag,
+    )?;
+    drop(mag);
+    let n = recording.require_windows(&params)?;
+    let chunk = chunk_windows.max(1);
+    write_atomic(out, |w| {
+        results::write_header(w).map_err(|e| Error::io(out, e))?;
+        for start in (0..n).step_by(chunk) {
+            let end = (start + chunk).min(n);
+            let windows: Vec<_> = (start..end)
+                .into_par_iter()
+                .map(|k| prepare.prepare(&recording.window(k, &params)))
+                .collect();
+            for r in backend.locate_batch(&windows)? {
+                results::write_row(w, &r).map_err(|e| Error::io(out, e))?;
+            }
+            progress.windows_done(end - start);
+        }
+        Ok(())
+    })
+}
+
+/// The summary row of a finished recording, computed from its results file
+/// as written (so a resumed run reports exactly what a fresh one does).
+fn summarize_recording(
+    entry: &ManifestEntry,
+    out: &Path,
+    map: &MagneticMap,
+    options: &EvalOptions,
+) -> Result<RecordingSummary> {
+    let rows = results::read_results(out)?;
+    let found = rows.iter().filter(|r| r.pose.is_some()).count();
+    let eval = match &entry.ground_truth {
+        None => None,
+        Some(gt) => {
+            let gt = tum::read_tum(gt)?;
+            let odometry = tum::read_tum(&entry.odometry)?;
+            let (report, _) = evaluate(&rows, &odometry, &gt, Some(map), options);
+            Some(RecordingEval {
+                inside: report.inside,
+                correct: report.correct,
+                recall: report.recall,
+                precision: report.precision,
+                translation: report.translation,
+                yaw_deg: report.yaw_deg,
+            })
+        }
+    };
+    Ok(RecordingSummary {
+        name: entry.name.clone(),
+        status: "ok",
+        error: None,
+        windows: rows.len(),
+        found,
+        eval,
+    })
+}
+
+fn write_summary(dir: &Path, summaries: &[RecordingSummary]) -> Result<()> {
+    let csv_path = dir.join("summary.csv");
+    write_atomic(&csv_path, |w| {
+        let io = |e| Error::io(&csv_path, e);
+        writeln!(
+            w,
+            "name,status,windows,found,inside,correct,recall,precision,median_translation,median_yaw_deg,error"
+        )
+        .map_err(io)?;
+        for s in summaries {
+            let e = s.eval.as_ref();
+            let num = |v: Option<String>| v.unwrap_or_default();
+            writeln!(
+                w,
+                "{},{},{},{},{},{},{},{},{},{},{}",
+                s.name,
+                s.status,
+                s.windows,
+                s.found,
+                num(e.map(|e| e.inside.to_string())),
+                num(e.map(|e| e.correct.to_string())),
+                num(e.map(|e| format!("{:.4}", e.recall))),
+                num(e.map(|e| format!("{:.4}", e.precision))),
+                num(e.map(|e| format!("{:.4}", e.translation.median))),
+                num(e.map(|e| format!("{:.4}", e.yaw_deg.median))),
+                csv_quote(s.error.as_deref().unwrap_or("")),
+            )
+            .map_err(io)?;
+        }
+        Ok(())
+    })?;
+    let json_path = dir.join("summary.json");
+    let text = serde_json::to_string_pretty(summaries).map_err(|e| Error::Param(e.to_string()))?;
+    write_atomic(&json_path, |w| {
+        w.write_all(text.as_bytes())
+            .and_then(|_| w.write_all(b"\n"))
+            .map_err(|e| Error::io(&json_path, e))
+    })
+}
+
+/// Quotes a CSV field when it needs it.
+fn csv_quote(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}

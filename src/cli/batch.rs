@@ -1,0 +1,125 @@
+//! `maght batch`: many recordings against one map.
+
+use super::common::{ParamArgs, Ui, set_jobs};
+use anyhow::Result;
+use clap::Args;
+use indicatif::ProgressBar;
+use maght::batch::{BatchOptions, Progress, read_manifest, run_batch};
+use maght::eval::EvalOptions;
+use maght::io::{map_csv, tum};
+use maght::{Backend, Localizer};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `maght batch`.
+#[derive(Args, Debug)]
+pub struct BatchArgs {
+    /// Magnetic map CSV.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Manifest CSV: `name,odometry,mag,ground_truth[,body_from_mag]`.
+    #[arg(long)]
+    pub manifest: PathBuf,
+    /// Output folder: `<name>.csv` per recording, `summary.csv`, `summary.json`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Which implementation runs the localizer.
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    pub backend: Backend,
+    /// Worker threads for the CPU path (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub jobs: usize,
+    /// Windows per chunk; memory use is bounded by this.
+    #[arg(long, default_value_t = 4096)]
+    pub chunk_windows: usize,
+    /// Skip recordings whose results are already in the output folder.
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop at the first recording that fails.
+    #[arg(long)]
+    pub fail_fast: bool,
+    #[command(flatten)]
+    pub params: ParamArgs,
+}
+
+struct Bar(ProgressBar);
+
+impl Progress for Bar {
+    fn windows_done(&self, windows: usize) {
+        self.0.inc(windows as u64);
+    }
+    fn recording(&self, name: &str, index: usize, total: usize) {
+        self.0
+            .set_message(format!("[{}/{total}] {name}", index + 1));
+    }
+}
+
+/// Runs `maght batch`. Exit code 0 when every recording succeeded, 3 when
+/// some failed (they are listed in the summary), 2 for bad input as a whole.
+pub fn run(args: BatchArgs, ui: &Ui) -> Result<std::process::ExitCode> {
+    set_jobs(args.jobs)?;
+    let params = args.params.params()?;
+    let start = Instant::now();
+    let entries = read_manifest(&args.manifest)?;
+    let map = map_csv::read_map(&args.map)?;
+    let localizer = Localizer::new(&map, &params)?;
+    let backend = super::common::open_backend(args.backend, &localizer, ui)?;
+    // An estimate of the number of windows, from the odometry alone, for the
+    // progress bar's ETA; unreadable files are left to fail in the run.
+    let estimate: u64 = entries
+        .iter()
+        .filter_map(|e| tum::read_tum(&e.odometry).ok())
+        .map(|t| {
+            let path: f64 = t
+                .poses
+                .windows(2)
+                .map(|w| (w[1].position - w[0].position).norm())
+                .sum();
+            if path < params.length {
+                0
+            } else {
+                ((path - params.length) / params.stride) as u64 + 1
+            }
+        })
+        .sum();
+    let bar = Bar(ui.progress(estimate, "batch"));
+    let options = BatchOptions {
+        out_dir: args.out.clone(),
+        chunk_windows: args.chunk_windows,
+        resume: args.resume,
+        fail_fast: args.fail_fast,
+        eval: EvalOptions::default(),
+    };
+    let summaries = run_batch(
+        &localizer,
+        backend.as_ref(),
+        &map,
+        &args.map,
+        &entries,
+        &options,
+        &bar,
+    )?;
+    bar.0.finish_and_clear();
+    let failed: Vec<_> = summaries.iter().filter(|s| s.status == "failed").collect();
+    let windows: usize = summaries.iter().map(|s| s.windows).sum();
+    let found: usize = summaries.iter().map(|s| s.found).sum();
+    ui.info(format!(
+        "{} recordings ({} failed), {windows} windows, {found} found, {:.1} s; wrote {}",
+        summaries.len(),
+        failed.len(),
+        start.elapsed().as_secs_f64(),
+        args.out.join("summary.csv").display()
+    ));
+    for f in &failed {
+        ui.info(format!(
+            "failed: {}: {}",
+            f.name,
+            f.error.as_deref().unwrap_or("")
+        ));
+    }
+    Ok(if failed.is_empty() {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::from(3)
+    })
+}
