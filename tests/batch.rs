@@ -251,7 +251,7 @@ fn killed_then_resumed_gives_the_same_files() {
         .filter(|i| out.join(format!("run{i}.csv")).exists())
         .count();
     assert!(
-        done >= 1 && done < 6,
+        (1..6).contains(&done),
         "{done} recordings were complete when killed"
     );
     assert!(!out.join("summary.csv").exists());
