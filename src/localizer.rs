@@ -15,6 +15,7 @@ use crate::transform::GravityTransform;
 use crate::vote::cast_votes;
 use nalgebra::Vector3;
 use rayon::prelude::*;
+use std::time::Instant;
 
 /// Fewest measurements a window needs: the adaptive radius needs a neighbour.
 pub const MIN_WINDOW_MEASUREMENTS: usize = 2;
@@ -53,6 +54,35 @@ pub struct WindowResult {
     pub cluster_size: usize,
     /// Votes in the second largest cluster (0 when none).
     pub runner_up: usize,
+}
+
+/// Time spent in each stage of the CPU path, in seconds of CPU time.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct CpuStageTimes {
+    /// Feature range search in the k-d tree.
+    pub matching: f64,
+    /// Casting the votes.
+    pub voting: f64,
+    /// DBSCAN.
+    pub clustering: f64,
+    /// Cluster centroid and refinement.
+    pub estimation: f64,
+    /// Windows timed.
+    pub windows: usize,
+    /// Votes cast.
+    pub votes: usize,
+}
+
+impl CpuStageTimes {
+    /// Adds `other` to `self`.
+    pub fn add(&mut self, other: &CpuStageTimes) {
+        self.matching += other.matching;
+        self.voting += other.voting;
+        self.clustering += other.clustering;
+        self.estimation += other.estimation;
+        self.windows += other.windows;
+        self.votes += other.votes;
+    }
 }
 
 /// Which implementation runs the localizer.
@@ -243,6 +273,72 @@ impl Localizer {
         let clustering = dbscan(&scratch.votes, &self.dbscan_params());
         let est = estimate(&scratch.votes, &clustering);
         self.finish(window, scratch.votes.len(), est)
+    }
+
+    /// [`Localizer::locate_prepared`] with the time of each stage added to
+    /// `times`.
+    fn locate_timed(
+        &self,
+        window: &PreparedWindow,
+        scratch: &mut Scratch,
+        times: &mut CpuStageTimes,
+    ) -> WindowResult {
+        let t0 = Instant::now();
+        scratch.offsets.clear();
+        scratch.matched.clear();
+        scratch.votes.clear();
+        scratch.offsets.push(0);
+        for s in &window.samples {
+            self.index.matches(s, &self.nodes, &mut scratch.matched);
+            scratch.offsets.push(scratch.matched.len() as u32);
+        }
+        let t1 = Instant::now();
+        cast_votes(
+            &window.samples,
+            &self.nodes,
+            &scratch.offsets,
+            &scratch.matched,
+            &mut scratch.votes,
+        );
+        let t2 = Instant::now();
+        let clustering = dbscan(&scratch.votes, &self.dbscan_params());
+        let t3 = Instant::now();
+        let est = estimate(&scratch.votes, &clustering);
+        let result = self.finish(window, scratch.votes.len(), est);
+        let t4 = Instant::now();
+        times.matching += (t1 - t0).as_secs_f64();
+        times.voting += (t2 - t1).as_secs_f64();
+        times.clustering += (t3 - t2).as_secs_f64();
+        times.estimation += (t4 - t3).as_secs_f64();
+        times.windows += 1;
+        times.votes += scratch.votes.len();
+        result
+    }
+
+    /// Like [`Localizer::locate_batch`], also returning the time spent in
+    /// each stage (summed over threads, so they add up to CPU time, not to
+    /// wall time). The results are the same.
+    pub fn locate_batch_timed(
+        &self,
+        windows: &[PreparedWindow],
+    ) -> (Vec<WindowResult>, CpuStageTimes) {
+        let parts: Vec<(WindowResult, CpuStageTimes)> = windows
+            .par_iter()
+            .map_init(Scratch::default, |scratch, w| {
+                let mut t = CpuStageTimes::default();
+                let r = self.locate_timed(w, scratch, &mut t);
+                (r, t)
+            })
+            .collect();
+        let mut total = CpuStageTimes::default();
+        let results = parts
+            .into_iter()
+            .map(|(r, t)| {
+                total.add(&t);
+                r
+            })
+            .collect();
+        (results, total)
     }
 
     /// Localizes many prepared windows on all cores (rayon); the output is in

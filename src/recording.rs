@@ -271,7 +271,9 @@ mod tests {
         assert_eq!(rec.window_count(&params), 8);
         let w = rec.window(3, &params);
         assert_eq!(w.measurements.len(), 24);
-        assert!((w.t_start - 3.0).abs() < 1e-6 && (w.t_end - 15.0).abs() < 1e-6);
+        // Path 3 m is reached at t = 3 s and 15 m at 15 s; a sample exactly on
+        // the boundary may fall either side of it by rounding of the path sum.
+        assert!((w.t_start - 3.0).abs() < 0.0101 && (w.t_end - 15.0).abs() < 0.0101);
         let centroid: Vector3<f64> = w.measurements.iter().map(|m| m.position).sum();
         assert!(centroid.norm() < 1e-9);
         // The barycentre is 9 m along the walk.
