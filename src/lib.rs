@@ -16,7 +16,8 @@
 //! - [`estimate`]: the centroid of the largest cluster;
 //! - [`refine`]: least-squares refinement of that centroid on the field
 //!   residuals (beyond the paper, which names it as future work);
-//! - [`localizer`]: all of the above for batches of windows.
+//! - [`localizer`]: all of the above for batches of windows;
+//! - [`gpu`]: the same batch on a GPU (wgpu compute shaders), with equal results.
 //!
 //! File formats are in [`io`], evaluation in [`eval`].
 
@@ -27,6 +28,7 @@ pub mod estimate;
 pub mod eval;
 pub mod features;
 pub mod fixtures;
+pub mod gpu;
 pub mod io;
 pub mod layout;
 pub mod localizer;

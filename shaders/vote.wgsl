@@ -1,0 +1,95 @@
+// Stage vote (emit pass of range_match): every sample's matches, found again
+// in the same 3×3 feature-grid cells with the same predicate, turned into
+// votes and written at the sample's offset from the count pass. A 9-way merge
+// of the cells' ascending node lists visits the candidates in increasing node
+// index, so the votes come out in the canonical (window, sample, node) order.
+// CPU mirror: `gpu::vote::vote`.
+
+@group(0) @binding(0) var<uniform> grid: GridParams;
+// n: samples in this dispatch; begin: first sample; base: offsets[begin].
+@group(0) @binding(1) var<uniform> d: Dispatch;
+@group(0) @binding(2) var<storage, read> samples: array<Sample>;
+@group(0) @binding(3) var<storage, read> start: array<u32>;
+@group(0) @binding(4) var<storage, read> grid_nodes: array<u32>;
+@group(0) @binding(5) var<storage, read> feat: array<vec2<f32>>;
+@group(0) @binding(6) var<storage, read> nodes: array<MapNode>;
+// Exclusive prefix sum of the count pass (one more entry than samples).
+@group(0) @binding(7) var<storage, read> offsets: array<u32>;
+@group(0) @binding(8) var<storage, read_write> votes: array<Vote>;
+
+const NONE: u32 = 0xffffffffu;
+
+// vote::cast_vote, with the products kept apart (see `opaque`).
+fn cast_vote(s: Sample, n: MapNode, zero: u32) -> Vote {
+    let c = opaque(n.hx * s.hx, zero) + opaque(n.hy * s.hy, zero);
+    let sn = opaque(n.hy * s.hx, zero) - opaque(n.hx * s.hy, zero);
+    let rx = opaque(c * s.px, zero) - opaque(sn * s.py, zero);
+    let ry = opaque(sn * s.px, zero) + opaque(c * s.py, zero);
+    return Vote(n.px - rx, n.py - ry, n.pz - s.pz, c, sn);
+}
+
+@compute @workgroup_size(256)
+fn main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let idx = flat_index(wid, nwg, lid);
+    if idx >= d.n {
+        return;
+    }
+    let si = d.begin + idx;
+    if si >= arrayLength(&samples) || si + 1u >= arrayLength(&offsets) {
+        return;
+    }
+    let s = samples[si];
+    if !(s.delta >= 0.0) {
+        return;
+    }
+    let b = neighbour_box(s.fxy, s.fz, grid);
+    if b.x > b.y || b.z > b.w {
+        return;
+    }
+    // Up to 9 ascending lists, one per cell, each with its head cached.
+    var pos: array<u32, 9>;
+    var end: array<u32, 9>;
+    var head: array<u32, 9>;
+    var m = 0u;
+    let n_grid = arrayLength(&grid_nodes);
+    for (var x = b.x; x <= b.y; x++) {
+        for (var y = b.z; y <= b.w; y++) {
+            let c = u32(x) * grid.ny + u32(y);
+            if c + 1u < arrayLength(&start) {
+                let p = start[c];
+                let e = min(start[c + 1u], n_grid);
+                pos[m] = p;
+                end[m] = e;
+                head[m] = select(NONE, grid_nodes[min(p, n_grid - 1u)], p < e);
+                m++;
+            }
+        }
+    }
+    var out = offsets[si] - d.base;
+    let out_end = min(offsets[si + 1u] - d.base, arrayLength(&votes));
+    loop {
+        var best = NONE;
+        var bk = 0u;
+        for (var k = 0u; k < m; k++) {
+            if head[k] < best {
+                best = head[k];
+                bk = k;
+            }
+        }
+        if best == NONE {
+            break;
+        }
+        let g = pos[bk];
+        pos[bk] = g + 1u;
+        head[bk] = select(NONE, grid_nodes[min(g + 1u, n_grid - 1u)], g + 1u < end[bk]);
+        if best < arrayLength(&nodes) && out < out_end
+            && is_match(s.fxy, s.fz, s.delta, feat[g], grid.zero) {
+            votes[out] = cast_vote(s, nodes[best], grid.zero);
+            out++;
+        }
+    }
+}

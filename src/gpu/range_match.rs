@@ -1,0 +1,45 @@
+//! Stage `range_match` (count pass): the number of map nodes each sample
+//! matches, searched in the 3×3 cells of the [feature grid](super::feature_grid)
+//! around the sample's feature and decided by the exact predicate
+//! [`is_match`](crate::features::is_match) — so the match set is the one the
+//! k-d tree ([`FeatureIndex`](crate::features::FeatureIndex)) finds.
+//!
+//! Shader: `shaders/range_match.wgsl`; [`range_match`] is its CPU mirror.
+//! The emit pass is the [`vote`](super::vote) stage.
+
+use super::feature_grid::{FeatureGrid, neighbour_box};
+use crate::features::is_match;
+use crate::layout::{MapNode, Sample};
+
+/// The grid entries (positions in [`FeatureGrid::nodes`]) that may match a
+/// sample, cell by cell: the 3×3 block around its feature. Empty for a
+/// sample with a negative or NaN δ, which matches nothing.
+pub fn candidate_cells(grid: &FeatureGrid, sample: &Sample) -> Vec<std::ops::Range<usize>> {
+    let p = &grid.params;
+    if !(sample.delta >= 0.0) {
+        return Vec::new();
+    }
+    let [x0, x1, y0, y1] = neighbour_box(sample.fxy, sample.fz, p);
+    let mut cells = Vec::with_capacity(9);
+    for x in x0..=x1 {
+        for y in y0..=y1 {
+            let c = (x as u32 * p.ny + y as u32) as usize;
+            cells.push(grid.start[c] as usize..grid.start[c + 1] as usize);
+        }
+    }
+    cells
+}
+
+/// CPU mirror of `shaders/range_match.wgsl`: the match count of every sample.
+pub fn range_match(grid: &FeatureGrid, nodes: &[MapNode], samples: &[Sample]) -> Vec<u32> {
+    samples
+        .iter()
+        .map(|s| {
+            candidate_cells(grid, s)
+                .into_iter()
+                .flatten()
+                .filter(|&g| is_match(s, &nodes[grid.nodes[g] as usize]))
+                .count() as u32
+        })
+        .collect()
+}

@@ -1,0 +1,361 @@
+//! Stage-level parity: every shader's output equals its CPU mirror on the
+//! same seeded random inputs, edge cases included. Skips without a GPU
+//! adapter, fails instead with `MAGHT_REQUIRE_GPU=1`.
+
+mod common;
+
+use common::clustered_windows;
+use maght::features::{FeatureIndex, matches_brute_force};
+use maght::gpu::feature_grid::{FeatureGrid, GridPlan, feature_grid, grid_plan};
+use maght::gpu::grid_count::{VoteGrid, grid_count};
+use maght::gpu::layout::{CountParams, Dispatch, GridParams, Slot};
+use maght::gpu::prefix_sum::prefix_sum;
+use maght::gpu::range_match::range_match;
+use maght::gpu::vote::{grid_matches, vote};
+use maght::gpu::{Gpu, shaders};
+use maght::layout::{MapNode, Sample, Vote};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::f32::consts::PI;
+
+fn rng(seed: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(seed)
+}
+
+/// Nodes with features around the oracle's (|m_xy| ≈ 19, m_z ≈ −44) and a
+/// few outliers, unit headings, positions over a 40 m floor.
+fn random_nodes(r: &mut ChaCha8Rng, n: usize) -> Vec<MapNode> {
+    (0..n)
+        .map(|_| {
+            let th: f32 = r.random_range(-PI..PI);
+            let spread = if r.random_bool(0.05) { 40.0 } else { 6.0 };
+            MapNode {
+                px: r.random_range(-20.0..20.0),
+                py: r.random_range(-20.0..20.0),
+                pz: r.random_range(-0.5..0.5),
+                hx: th.cos(),
+                hy: th.sin(),
+                fxy: (19.0 + r.random_range(-spread..spread) as f32).abs(),
+                fz: -44.0 + r.random_range(-spread..spread) as f32,
+                pad: 0.0,
+            }
+        })
+        .collect()
+}
+
+fn random_samples(r: &mut ChaCha8Rng, n: usize, delta_max: f32) -> Vec<Sample> {
+    (0..n)
+        .map(|_| {
+            let th: f32 = r.random_range(-PI..PI);
+            Sample {
+                px: r.random_range(-6.0..6.0),
+                py: r.random_range(-6.0..6.0),
+                pz: r.random_range(-0.1..0.1),
+                hx: th.cos(),
+                hy: th.sin(),
+                fxy: (19.0 + r.random_range(-9.0..9.0) as f32).abs(),
+                fz: -44.0 + r.random_range(-9.0..9.0) as f32,
+                delta: match r.random_range(0..10) {
+                    0 => delta_max,
+                    1 => 0.0,
+                    2 => -1.0,
+                    _ => r.random_range(0.0..delta_max),
+                },
+            }
+        })
+        .collect()
+}
+
+fn plan_and_grid(nodes: &[MapNode], delta_max: f64) -> (GridPlan, FeatureGrid) {
+    let plan = grid_plan(nodes, delta_max);
+    let grid = feature_grid(nodes, &plan);
+    (plan, grid)
+}
+
+fn close(a: f32, b: f32) -> bool {
+    a == b || (a - b).abs() <= 1e-5 * a.abs().max(b.abs()).max(1.0)
+}
+
+#[test]
+fn layouts_match_the_wgsl_structs() {
+    // The Rust sizes...
+    let rust = [
+        ("MapNode", std::mem::size_of::<MapNode>()),
+        ("Sample", std::mem::size_of::<Sample>()),
+        ("Vote", std::mem::size_of::<Vote>()),
+        ("GridParams", std::mem::size_of::<GridParams>()),
+        ("Dispatch", std::mem::size_of::<Dispatch>()),
+        ("CountParams", std::mem::size_of::<CountParams>()),
+        ("Slot", std::mem::size_of::<Slot>()),
+    ];
+    assert_eq!(rust.map(|(_, s)| s), [32, 32, 20, 32, 16, 32, 8]);
+    // ... equal naga's layout of the WGSL structs, in every stage.
+    for source in [
+        shaders::FEATURE_GRID,
+        shaders::RANGE_MATCH,
+        shaders::VOTE,
+        shaders::GRID_COUNT,
+        shaders::PREFIX_SUM,
+    ] {
+        let module =
+            naga::front::wgsl::parse_str(source).expect("valid WGSL (checked by build.rs)");
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).expect("layout");
+        for (name, size) in rust {
+            let (handle, _) = module
+                .types
+                .iter()
+                .find(|(_, t)| t.name.as_deref() == Some(name))
+                .unwrap_or_else(|| panic!("struct {name} missing from layout.wgsl"));
+            assert_eq!(layouter[handle].size as usize, size, "size of {name}");
+        }
+    }
+}
+
+#[test]
+fn prefix_sum_matches_mirror() {
+    let gpu = gpu_or_skip!();
+    let mut r = rng(1);
+    // Empty, single, block edges, two and three scan levels.
+    for n in [0usize, 1, 2, 1023, 1024, 1025, 4097, 300_000, 1_100_000] {
+        let data: Vec<u32> = (0..n).map(|_| r.random_range(0..20)).collect();
+        let mut want = data.clone();
+        prefix_sum(&mut want);
+        assert_eq!(gpu.prefix_sum(&data).unwrap(), want, "n = {n}");
+    }
+}
+
+fn check_grid(gpu: &Gpu, nodes: &[MapNode], delta_max: f64) -> FeatureGrid {
+    let (plan, want) = plan_and_grid(nodes, delta_max);
+    let got = gpu.feature_grid(nodes, &plan).unwrap();
+    assert_eq!(got, want);
+    // CSR invariants: every candidate node once, ascending within a cell.
+    assert_eq!(want.nodes.len(), plan.candidates.len());
+    for c in 0..want.start.len() - 1 {
+        let cell = &want.nodes[want.start[c] as usize..want.start[c + 1] as usize];
+        assert!(cell.windows(2).all(|w| w[0] < w[1]));
+    }
+    want
+}
+
+#[test]
+fn feature_grid_matches_mirror() {
+    let gpu = gpu_or_skip!();
+    let mut r = rng(2);
+    check_grid(&gpu, &random_nodes(&mut r, 5000), 3.0);
+    // One feature.
+    check_grid(&gpu, &random_nodes(&mut r, 1), 3.0);
+    // No node at all.
+    check_grid(&gpu, &[], 3.0);
+    // Many nodes with the same feature (one crowded cell), and non-finite
+    // features, which are left out.
+    let mut nodes = random_nodes(&mut r, 3000);
+    for n in nodes.iter_mut().step_by(3) {
+        n.fxy = 20.0;
+        n.fz = -40.0;
+    }
+    nodes[7].fxy = f32::NAN;
+    nodes[11].fz = f32::INFINITY;
+    let grid = check_grid(&gpu, &nodes, 3.0);
+    assert_eq!(grid.nodes.len(), nodes.len() - 2);
+    // A tiny δmax: the grid is coarsened to its cell budget.
+    check_grid(&gpu, &random_nodes(&mut r, 2000), 1e-4);
+}
+
+/// Nodes and samples exactly on cell borders (features at lo + k·cell).
+fn border_case(r: &mut ChaCha8Rng) -> (Vec<MapNode>, Vec<Sample>, f64) {
+    let delta_max = 2.0;
+    let mut nodes = random_nodes(r, 400);
+    let (plan, _) = plan_and_grid(&nodes, delta_max);
+    let cell = 1.0 / plan.params.inv_cell;
+    let (lo_x, lo_y) = (plan.params.lo_x, plan.params.lo_y);
+    for (k, n) in nodes.iter_mut().enumerate().skip(1) {
+        n.fxy = lo_x + (k % 7) as f32 * cell;
+        n.fz = lo_y + (k % 5) as f32 * cell;
+    }
+    // Keep the grid's origin where it was.
+    nodes[0].fxy = lo_x;
+    nodes[0].fz = lo_y;
+    let mut samples = random_samples(r, 300, delta_max as f32);
+    for (k, s) in samples.iter_mut().enumerate() {
+        s.fxy = lo_x + (k % 9) as f32 * cell + [0.0, delta_max as f32, -(delta_max as f32)][k % 3];
+        s.fz = lo_y + (k % 6) as f32 * cell;
+        s.delta = if k % 2 == 0 {
+            delta_max as f32
+        } else {
+            s.delta
+        };
+    }
+    (nodes, samples, delta_max)
+}
+
+#[test]
+fn range_match_matches_mirror_and_kd_tree() {
+    let gpu = gpu_or_skip!();
+    let mut r = rng(3);
+    let mut cases = vec![
+        (
+            random_nodes(&mut r, 4000),
+            random_samples(&mut r, 3000, 3.0),
+            3.0,
+        ),
+        (
+            random_nodes(&mut r, 1),
+            random_samples(&mut r, 50, 3.0),
+            3.0,
+        ),
+        (Vec::new(), random_samples(&mut r, 20, 3.0), 3.0),
+        (random_nodes(&mut r, 100), Vec::new(), 3.0),
+    ];
+    cases.push(border_case(&mut r));
+    // Samples far outside the features' box.
+    let mut far = random_samples(&mut r, 30, 3.0);
+    for (k, s) in far.iter_mut().enumerate() {
+        s.fxy = 1e4 * k as f32;
+        s.fz = -1e4 * k as f32;
+    }
+    cases.push((random_nodes(&mut r, 200), far, 3.0));
+    for (case, (nodes, samples, delta_max)) in cases.iter().enumerate() {
+        let (plan, grid) = plan_and_grid(nodes, *delta_max);
+        let gpu_grid = gpu.build_feature_grid(nodes, &plan).unwrap();
+        let want = range_match(&grid, nodes, samples);
+        assert_eq!(
+            gpu.range_match(&gpu_grid, samples).unwrap(),
+            want,
+            "case {case}"
+        );
+        // The grid finds exactly what the k-d tree and brute force find.
+        let index = FeatureIndex::build(nodes);
+        for (s, &count) in samples.iter().zip(&want) {
+            let mut tree = Vec::new();
+            index.matches(s, nodes, &mut tree);
+            let brute = if s.delta >= 0.0 {
+                matches_brute_force(s, nodes)
+            } else {
+                Vec::new()
+            };
+            assert_eq!(tree, brute, "case {case}");
+            assert_eq!(grid_matches(&grid, nodes, s), brute, "case {case}");
+            assert_eq!(count as usize, brute.len(), "case {case}");
+        }
+    }
+}
+
+#[test]
+fn vote_matches_mirror() {
+    let gpu = gpu_or_skip!();
+    let mut r = rng(4);
+    let mut cases = vec![
+        (
+            random_nodes(&mut r, 3000),
+            random_samples(&mut r, 2000, 3.0),
+            3.0,
+        ),
+        (
+            random_nodes(&mut r, 1),
+            random_samples(&mut r, 40, 3.0),
+            3.0,
+        ),
+    ];
+    cases.push(border_case(&mut r));
+    let (mut bitwise, mut total) = (0usize, 0usize);
+    for (case, (nodes, samples, delta_max)) in cases.iter().enumerate() {
+        let (plan, grid) = plan_and_grid(nodes, *delta_max);
+        let gpu_grid = gpu.build_feature_grid(nodes, &plan).unwrap();
+        let mut offsets = range_match(&grid, nodes, samples);
+        offsets.push(0);
+        prefix_sum(&mut offsets);
+        let want = vote(&grid, nodes, samples, &offsets);
+        let got = gpu.vote(&gpu_grid, samples, &offsets).unwrap();
+        assert_eq!(got.len(), want.len(), "case {case}");
+        for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+            let ok = [(g.x, w.x), (g.y, w.y), (g.z, w.z), (g.c, w.c), (g.s, w.s)]
+                .iter()
+                .all(|&(a, b)| close(a, b));
+            assert!(ok, "case {case}, vote {k}: {g:?} vs {w:?}");
+            bitwise += usize::from(bytemuck::bytes_of(g) == bytemuck::bytes_of(w));
+        }
+        total += want.len();
+        // A sub-range of samples (as the batch driver dispatches it): the
+        // votes of samples 5.. start at offsets[5].
+        if samples.len() > 10 {
+            let sub = vote(&grid, nodes, &samples[5..], &offsets[5..]);
+            assert_eq!(sub.len(), want.len() - offsets[5] as usize);
+            assert!(
+                sub.iter()
+                    .zip(&want[offsets[5] as usize..])
+                    .all(|(a, b)| a == b)
+            );
+        }
+    }
+    assert!(
+        total > 10_000,
+        "the cases should cast many votes, got {total}"
+    );
+    eprintln!("vote parity: {bitwise} of {total} votes bit-identical");
+}
+
+#[test]
+fn grid_count_matches_mirror() {
+    let gpu = gpu_or_skip!();
+    let mut r = rng(5);
+    // Paper parameters, a coarse yaw (a single bin) and a fine one.
+    for (eps, yaw_scale, min_pts) in [(0.5, 5.0, 8), (1.0, 0.3, 4), (0.2, 20.0, 3)] {
+        let (votes, offsets) = clustered_windows(&mut r, 150, eps, yaw_scale);
+        let grid = VoteGrid::new(eps as f64, yaw_scale as f64, min_pts, 40.0);
+        let want = grid_count(&grid, &votes, &offsets);
+        let got = gpu.grid_count(&grid, &votes, &offsets).unwrap();
+        assert_eq!(got.keep, want.keep, "eps {eps}");
+        assert_eq!(got.window_kept, want.window_kept, "eps {eps}");
+        assert_eq!(got.compact, want.compact, "eps {eps}");
+        let kept = want.compact.len();
+        assert!(
+            kept > 0 && kept < votes.len(),
+            "the filter should keep some, not all: {kept} of {}",
+            votes.len()
+        );
+    }
+    // No votes at all, and windows that are all empty.
+    let grid = VoteGrid::new(0.5, 5.0, 8, 40.0);
+    let got = gpu.grid_count(&grid, &[], &[0, 0, 0]).unwrap();
+    assert_eq!(got.window_kept, vec![0, 0, 0]);
+    assert!(got.compact.is_empty());
+}
+
+#[test]
+fn yaw_bins_are_periodic_and_cover_neighbourhoods() {
+    // No GPU needed: the bin function shared by the shader and the mirror.
+    let eps = 0.5f64;
+    let r = 5.0f64;
+    let grid = VoteGrid::new(eps, r, 8, 40.0);
+    let n = grid.params.n_bins as i64;
+    assert!(
+        n >= 8,
+        "the paper's parameters should give several yaw bins, got {n}"
+    );
+    let mut rng = rng(6);
+    for _ in 0..200_000 {
+        let a: f64 = rng.random_range(-4.0..4.0);
+        // Two directions whose R⁵ yaw distance is at most ε.
+        let max_angle = 2.0 * (eps / (2.0 * r)).asin();
+        let b = a + rng.random_range(-1.0..1.0) * max_angle;
+        let ba = grid.yaw_bin(a.cos() as f32, a.sin() as f32) as i64;
+        let bb = grid.yaw_bin(b.cos() as f32, b.sin() as f32) as i64;
+        let d = (ba - bb).rem_euclid(n);
+        assert!(
+            d <= 1 || d == n - 1,
+            "angles {a} and {b}: bins {ba} and {bb} of {n}"
+        );
+        assert!((0..n).contains(&ba));
+    }
+    // Bins increase counterclockwise and wrap once.
+    let bins: Vec<u32> = (0..4000)
+        .map(|k| {
+            let t = k as f64 / 4000.0 * std::f64::consts::TAU;
+            grid.yaw_bin(t.cos() as f32, t.sin() as f32)
+        })
+        .collect();
+    let steps = bins.windows(2).filter(|w| w[1] != w[0]).count();
+    assert!(bins.windows(2).all(|w| w[1] == w[0] || w[1] == w[0] + 1));
+    assert_eq!(steps as i64, n - 1);
+}
