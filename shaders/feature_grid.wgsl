@@ -8,7 +8,9 @@
 // phase 1 (per node): claims a slot of its cell; the order within a cell
 // depends on the scheduling, so
 // phase 2 (per node): ranks itself among its cell's nodes by index and writes
-// itself, and its feature, at that rank: the output is deterministic.
+// itself, and its feature, at that rank: the output is deterministic. When
+// the ranking loop was cut short (llvmpipe stops loops after 65535
+// iterations), node_cell[k] becomes NONE and the host uses the CPU-built grid.
 
 @group(0) @binding(0) var<uniform> grid: GridParams;
 @group(0) @binding(1) var<uniform> d: Dispatch;
@@ -62,10 +64,16 @@ fn main(
         let a = start[cell];
         let b = min(start[cell + 1u], arrayLength(&scratch));
         var rank = 0u;
+        var visited = 0u;
         for (var t = a; t < b; t++) {
+            visited++;
             if scratch[t] < i {
                 rank++;
             }
+        }
+        if visited != b - min(a, b) {
+            node_cell[k] = 0xffffffffu;
+            return;
         }
         let out = a + rank;
         if out < arrayLength(&sorted) && out < arrayLength(&feat) {

@@ -1,21 +1,27 @@
 // Stage grid_count: the exact candidate filter in front of DBSCAN.
-// CPU mirror: `gpu::grid_count::grid_count`; the exactness proof is in
-// `src/gpu/grid_count.rs`.
+// CPU mirror: `gpu::grid_count::grid_count`; the design and the exactness
+// proof are in `src/gpu/grid_count.rs`.
 //
-// Every vote falls in a 4-D cell (x, y, z of side 1/inv_cell, and a yaw bin).
-// Each window has its own open-addressing hash table keyed by a 32-bit hash
-// of the cell; two cells with the same hash share a slot, which only makes
-// the counts larger, so they stay upper bounds.
+// Every vote falls in a 4-D cell (x, y, z of side 1/inv_cell, and a yaw
+// bin). Each window has its own open-addressing hash table keyed by a 32-bit
+// hash of the cell (two cells with the same hash share a slot: a slot then
+// holds both cells' votes, which only adds candidates to examine).
 //
 // phase 0 (per vote): count the vote in its cell's slot.
-// phase 1 (per vote): a cell whose 3^4 neighbourhood holds at least min_pts
-//                     votes may hold a core point: mark its slot candidate.
-// phase 2 (per vote): keep the vote when a cell of its neighbourhood is a
-//                     candidate (keep[v] = 0 or 1).
-// The host turns keep into its exclusive prefix sum (prefix_sum), then
-// phase 3 (per vote): write the kept votes, in order, to `compact`;
-// phase 4 (per window, and one past the last): window_kept[w] = first kept
-//                     vote of window w.
+// phase 1 (per slot): cell_start[s] = the slot's count; the count is reset.
+// The host turns cell_start into its exclusive prefix sum (prefix_sum), then
+// phase 2 (per vote): write the vote's index into its slot's range of
+//                     `by_cell` (in any order: only sets are used below).
+// phase 3 (per vote): CORE when at least min_pts votes of the neighbour
+//                     cells pass the conservative ε test `near` (an upper
+//                     bound of the vote's ε-neighbourhood), or when that
+//                     cannot be decided within `budget` candidates.
+// phase 4 (per vote): KEEP when CORE, or near a CORE vote, or undecided.
+// phase 5 (per vote): flags[v] = 1 when KEEP, else 0 (for the compaction).
+//
+// An insertion that fails (a broken invariant, or a loop cut short by the
+// implementation) sets cell_start[n_slots + 1]; the host then localizes the
+// whole run on the CPU path.
 
 @group(0) @binding(0) var<uniform> cp: CountParams;
 @group(0) @binding(1) var<uniform> d: Dispatch;
@@ -27,15 +33,19 @@
 @group(0) @binding(4) var<storage, read_write> table: array<Slot>;
 // tan(k·w) for k = 1..k_sub-1 (the yaw bins' edges inside an octant).
 @group(0) @binding(5) var<storage, read> thresholds: array<f32>;
-@group(0) @binding(6) var<storage, read_write> keep: array<u32>;
-@group(0) @binding(7) var<storage, read_write> compact: array<Vote>;
-// n_windows + 2 entries: the offsets, then an error flag.
-@group(0) @binding(8) var<storage, read_write> window_kept: array<u32>;
+// n_slots + 2 entries: the cells' starts in `by_cell`, then the error word.
+@group(0) @binding(6) var<storage, read_write> cell_start: array<u32>;
+@group(0) @binding(7) var<storage, read_write> by_cell: array<u32>;
+// n_votes + 1 entries.
+@group(0) @binding(8) var<storage, read_write> flags: array<atomic<u32>>;
 
 const NONE: u32 = 0xffffffffu;
+// A lookup that gave up (a probe chain longer than MAX_PROBES).
+const UNSURE: u32 = 0xfffffffeu;
 const EMPTY: u32 = 0u;
-const CAND: u32 = 0x80000000u;
-const COUNT: u32 = 0x7fffffffu;
+const CORE: u32 = 2u;
+const KEEP: u32 = 4u;
+const MAX_PROBES: u32 = 64u;
 
 fn coord(x: f32) -> i32 {
     return i32(floor(clamp(x * cp.inv_cell, -1073741824.0, 1073741824.0)));
@@ -57,8 +67,9 @@ fn count_edges(num: f32, den: f32) -> u32 {
     return lo;
 }
 
-// gpu::grid_count::yaw_bin: the bin of the direction of (c, s) among
-// n_bins = 8·k_sub equal angular bins, with comparisons and products only.
+// gpu::grid_count::VoteGrid::yaw_bin: the bin of the direction of (c, s)
+// among n_bins = 8·k_sub equal angular bins, with comparisons and products
+// only (the same on every IEEE 754 implementation, and no atan2).
 fn yaw_bin(c: f32, s: f32) -> u32 {
     if cp.n_bins <= 1u {
         return 0u;
@@ -108,8 +119,7 @@ fn cell_key(c: vec4<i32>) -> u32 {
     return select(h, 1u, h == EMPTY);
 }
 
-// The neighbour of `c` at offset t in 0..81 (t = 40 is c itself), or
-// (false, _) when t steps in yaw but there are fewer than 3 bins.
+// The neighbour of `c` at offset t in 0..81 (t = 40 is c itself).
 fn neighbour(c: vec4<i32>, t: u32) -> vec4<i32> {
     let dx = i32(t % 3u) - 1;
     let dy = i32((t / 3u) % 3u) - 1;
@@ -119,18 +129,20 @@ fn neighbour(c: vec4<i32>, t: u32) -> vec4<i32> {
     return vec4<i32>(c.x + dx, c.y + dy, c.z + dz, (c.w + db + nb) % nb);
 }
 
-fn yaw_step_allowed(t: u32) -> bool {
+// Whether offset t is used: with fewer than 3 yaw bins only db = 0 is.
+fn offset_used(t: u32) -> bool {
     return cp.n_bins >= 3u || t / 27u == 1u;
 }
 
-// The slot holding `key` in the table [toff, toff + size), or NONE.
+// The slot holding `key` in the table [toff, toff + size), NONE when it is
+// absent, UNSURE when the probe chain is too long to follow.
 fn lookup(toff: u32, size: u32, key: u32) -> u32 {
     let mask = size - 1u;
     var slot = key & mask;
-    for (var probe = 0u; probe < size; probe++) {
+    for (var probe = 0u; probe < min(size, MAX_PROBES); probe++) {
         let i = toff + slot;
         if i >= arrayLength(&table) {
-            return NONE;
+            return UNSURE;
         }
         let k = atomicLoad(&table[i].key);
         if k == key {
@@ -141,7 +153,7 @@ fn lookup(toff: u32, size: u32, key: u32) -> u32 {
         }
         slot = (slot + 1u) & mask;
     }
-    return NONE;
+    return select(UNSURE, NONE, size <= MAX_PROBES);
 }
 
 // Largest w < n_windows with windows[2w] <= v: the window of vote v.
@@ -159,6 +171,27 @@ fn find_window(v: u32) -> u32 {
     return lo;
 }
 
+// The conservative ε test (gpu::grid_count::near): true whenever DBSCAN's
+// f64 distance is at most ε, by a margin that covers f32 rounding. The
+// products go through `opaque` so that every implementation rounds them
+// alike (no FMA), which keeps the GPU and the mirror bit-identical.
+fn near(a: Vote, b: Vote) -> bool {
+    let z = cp.zero;
+    let dx = a.x - b.x;
+    let dy = a.y - b.y;
+    let dz = a.z - b.z;
+    let dc = a.c - b.c;
+    let ds = a.s - b.s;
+    let yaw = opaque(dc * dc, z) + opaque(ds * ds, z);
+    let d2 = opaque(dx * dx, z) + opaque(dy * dy, z) + opaque(dz * dz, z) + opaque(cp.r2 * yaw, z);
+    return d2 <= cp.t2;
+}
+
+fn fail() {
+    let n_slots = windows[min(2u * cp.n_windows + 1u, arrayLength(&windows) - 1u)];
+    cell_start[min(n_slots + 1u, arrayLength(&cell_start) - 1u)] = 1u;
+}
+
 @compute @workgroup_size(256)
 fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -166,53 +199,50 @@ fn main(
     @builtin(local_invocation_id) lid: vec3<u32>,
 ) {
     let idx = flat_index(wid, nwg, lid);
-    if idx >= d.n {
+    if idx >= d.n || cp.n_windows == 0u || 2u * cp.n_windows + 1u >= arrayLength(&windows) {
         return;
     }
-    // keep has at least n_votes + 1 entries (the pool may hold more).
-    let n_votes = min(cp.n_votes, arrayLength(&keep) - 1u);
-    if d.phase == 4u {
-        if idx <= cp.n_windows && 2u * idx < arrayLength(&windows) && idx < arrayLength(&window_kept) {
-            window_kept[idx] = keep[min(windows[2u * idx], n_votes)];
+    if d.phase == 1u {
+        // Per slot.
+        if idx + 1u < arrayLength(&cell_start) && idx < arrayLength(&table) {
+            cell_start[idx] = atomicLoad(&table[idx].count);
+            atomicStore(&table[idx].count, 0u);
         }
         return;
     }
+    // Per vote. flags has at least n_votes + 1 entries (the pool may hold more).
+    let n_votes = min(cp.n_votes, arrayLength(&flags) - 1u);
     let v = idx;
-    if v >= n_votes || v >= arrayLength(&votes) || cp.n_windows == 0u {
+    if v >= n_votes || v >= arrayLength(&votes) {
         return;
     }
-    if d.phase == 3u {
-        let at = keep[v];
-        if keep[v + 1u] != at && at < arrayLength(&compact) {
-            compact[at] = votes[v];
-        }
+    if d.phase == 5u {
+        let f = atomicLoad(&flags[v]);
+        atomicStore(&flags[v], select(0u, 1u, (f & KEEP) != 0u));
         return;
     }
     let w = find_window(v);
-    if 2u * w + 3u >= arrayLength(&windows) {
-        return;
-    }
     let toff = windows[2u * w + 1u];
     let size = windows[2u * w + 3u] - toff;
     if size == 0u {
         return;
     }
-    let cell = vote_cell(votes[v]);
+    let me = votes[v];
+    let cell = vote_cell(me);
     let key = cell_key(cell);
     if d.phase == 0u {
         let mask = size - 1u;
         var slot = key & mask;
-        // A table at most half full has a free slot within `size` probes; the
-        // bound only guards against a broken invariant (reported as an error).
-        var tries = 0u;
-        loop {
-            if tries >= 4u * size + 64u || toff + slot >= arrayLength(&table) {
-                window_kept[min(cp.n_windows + 1u, arrayLength(&window_kept) - 1u)] = 1u;
-                return;
+        // A table at most half full has a free slot within `size` probes;
+        // `done` stays false only when the loop was cut short.
+        var done = false;
+        for (var tries = 0u; tries < 4u * size + 64u; tries++) {
+            if toff + slot >= arrayLength(&table) {
+                break;
             }
-            tries++;
             let r = atomicCompareExchangeWeak(&table[toff + slot].key, EMPTY, key);
             if r.exchanged || r.old_value == key {
+                done = true;
                 break;
             }
             if r.old_value != EMPTY {
@@ -220,40 +250,75 @@ fn main(
             }
             // else: a spurious failure of the weak exchange; try the same slot.
         }
-        atomicAdd(&table[toff + slot].count, 1u);
-        return;
-    }
-    let own = lookup(toff, size, key);
-    if own == NONE {
-        window_kept[min(cp.n_windows + 1u, arrayLength(&window_kept) - 1u)] = 1u;
-        return;
-    }
-    if d.phase == 1u {
-        var total = atomicLoad(&table[own].count) & COUNT;
-        for (var t = 0u; t < 81u && total < cp.min_pts; t++) {
-            if t == 40u || !yaw_step_allowed(t) {
-                continue;
-            }
-            let slot = lookup(toff, size, cell_key(neighbour(cell, t)));
-            if slot != NONE {
-                total += atomicLoad(&table[slot].count) & COUNT;
-            }
-        }
-        if total >= cp.min_pts {
-            atomicOr(&table[own].count, CAND);
+        if done {
+            atomicAdd(&table[toff + slot].count, 1u);
+        } else {
+            fail();
         }
         return;
     }
-    // phase 2
-    var kept = (atomicLoad(&table[own].count) & CAND) != 0u;
-    for (var t = 0u; t < 81u && !kept; t++) {
-        if t == 40u || !yaw_step_allowed(t) {
+    if d.phase == 2u {
+        let own = lookup(toff, size, key);
+        if own >= UNSURE {
+            fail();
+            return;
+        }
+        let at = cell_start[own] + atomicAdd(&table[own].count, 1u);
+        if at < arrayLength(&by_cell) {
+            by_cell[at] = v;
+        }
+        return;
+    }
+    if d.phase == 4u && (atomicLoad(&flags[v]) & CORE) != 0u {
+        // Already CORE | KEEP.
+        return;
+    }
+    // Phases 3 and 4: scan the neighbour cells' votes. The outcome does not
+    // depend on the order of the votes inside a cell: a scan stops early
+    // only on success, and gives up (conservatively) exactly when the
+    // neighbour cells hold more than `budget` votes in all.
+    let want = select(1u, cp.min_pts, d.phase == 3u);
+    var found = 0u;
+    var examined = 0u;
+    var unsure = false;
+    for (var t = 0u; t < 81u && found < want && !unsure; t++) {
+        if !offset_used(t) {
             continue;
         }
         let slot = lookup(toff, size, cell_key(neighbour(cell, t)));
-        if slot != NONE && (atomicLoad(&table[slot].count) & CAND) != 0u {
-            kept = true;
+        if slot == UNSURE {
+            unsure = true;
+            break;
+        }
+        if slot == NONE {
+            continue;
+        }
+        let a = cell_start[slot];
+        let b = min(cell_start[slot + 1u], arrayLength(&by_cell));
+        if examined + (b - min(a, b)) > cp.budget {
+            unsure = true;
+            break;
+        }
+        examined += b - min(a, b);
+        var visited = 0u;
+        for (var p = a; p < b && found < want; p++) {
+            visited++;
+            let u = by_cell[p];
+            let other = votes[min(u, arrayLength(&votes) - 1u)];
+            if d.phase == 3u {
+                if near(me, other) {
+                    found++;
+                }
+            } else if (atomicLoad(&flags[u]) & CORE) != 0u && near(me, other) {
+                found++;
+            }
+        }
+        // A loop cut short by the implementation is undecided, not a miss.
+        if found < want && visited != b - min(a, b) {
+            unsure = true;
         }
     }
-    keep[v] = select(0u, 1u, kept);
+    if found >= want || unsure {
+        atomicOr(&flags[v], select(KEEP, CORE | KEEP, d.phase == 3u));
+    }
 }

@@ -74,6 +74,14 @@ struct CountParams {
     k_sub: u32,
     inv_cell: f32,
     n_votes: u32,
+    // r² (m² per rad², as f32) and the squared radius of the conservative
+    // neighbour test (see gpu::grid_count).
+    r2: f32,
+    t2: f32,
+    // Most candidate neighbours one vote may examine in one phase.
+    budget: u32,
+    // Always 0; see `opaque`.
+    zero: u32,
     pad0: u32,
     pad1: u32,
 }

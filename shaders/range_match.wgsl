@@ -4,6 +4,11 @@
 // CPU mirror: `gpu::range_match::range_match`.
 //
 // The emit pass is the vote stage, which visits the same cells in node order.
+//
+// Some implementations cut long loops short (Mesa's llvmpipe stops every
+// invocation after 65535 loop iterations); a sample whose scan did not
+// finish gets bit 0 of `status`, and the host localizes its window on the
+// CPU path instead.
 
 @group(0) @binding(0) var<uniform> grid: GridParams;
 @group(0) @binding(1) var<uniform> d: Dispatch;
@@ -11,6 +16,7 @@
 @group(0) @binding(3) var<storage, read> start: array<u32>;
 @group(0) @binding(4) var<storage, read> feat: array<vec2<f32>>;
 @group(0) @binding(5) var<storage, read_write> counts: array<u32>;
+@group(0) @binding(6) var<storage, read_write> status: array<u32>;
 
 @compute @workgroup_size(256)
 fn main(
@@ -23,11 +29,14 @@ fn main(
         return;
     }
     let si = d.begin + idx;
-    if si >= arrayLength(&samples) || si >= arrayLength(&counts) {
+    if si >= arrayLength(&samples) || si >= arrayLength(&counts) || si >= arrayLength(&status) {
         return;
     }
     let s = samples[si];
     var count = 0u;
+    // Candidates to visit, and visited: equal unless a loop was cut short.
+    var expected = 0u;
+    var visited = 0u;
     // Samples that cannot match anything carry a negative δ (the host maps
     // NaN δ and unmatchable features to -1), as `FeatureIndex::matches`.
     if s.delta >= 0.0 {
@@ -42,7 +51,9 @@ fn main(
                     continue;
                 }
                 let g1 = min(start[c1], arrayLength(&feat));
+                expected += g1 - min(start[c0], g1);
                 for (var g = start[c0]; g < g1; g++) {
+                    visited++;
                     if is_match(s.fxy, s.fz, s.delta, feat[g], grid.zero) {
                         count++;
                     }
@@ -51,4 +62,5 @@ fn main(
         }
     }
     counts[si] = count;
+    status[si] = select(1u, 0u, visited == expected);
 }

@@ -4,6 +4,10 @@
 // of the cells' ascending node lists visits the candidates in increasing node
 // index, so the votes come out in the canonical (window, sample, node) order.
 // CPU mirror: `gpu::vote::vote`.
+//
+// A sample whose merge did not visit every candidate (a loop cut short, see
+// range_match.wgsl) or did not write exactly its count of votes gets bit 1
+// of `status`; the host then localizes its window on the CPU path.
 
 @group(0) @binding(0) var<uniform> grid: GridParams;
 // n: samples in this dispatch; begin: first sample; base: offsets[begin].
@@ -16,6 +20,7 @@
 // Exclusive prefix sum of the count pass (one more entry than samples).
 @group(0) @binding(7) var<storage, read> offsets: array<u32>;
 @group(0) @binding(8) var<storage, read_write> votes: array<Vote>;
+@group(0) @binding(9) var<storage, read_write> status: array<u32>;
 
 const NONE: u32 = 0xffffffffu;
 
@@ -39,7 +44,7 @@ fn main(
         return;
     }
     let si = d.begin + idx;
-    if si >= arrayLength(&samples) || si + 1u >= arrayLength(&offsets) {
+    if si >= arrayLength(&samples) || si + 1u >= arrayLength(&offsets) || si >= arrayLength(&status) {
         return;
     }
     let s = samples[si];
@@ -50,11 +55,13 @@ fn main(
     if b.x > b.y || b.z > b.w {
         return;
     }
-    // Up to 9 ascending lists, one per cell, each with its head cached.
+    // Up to 9 ascending lists, one per cell, each with its head cached;
+    // unused lists hold NONE.
     var pos: array<u32, 9>;
     var end: array<u32, 9>;
-    var head: array<u32, 9>;
+    var head = array<u32, 9>(NONE, NONE, NONE, NONE, NONE, NONE, NONE, NONE, NONE);
     var m = 0u;
+    var expected = 0u;
     let n_grid = arrayLength(&grid_nodes);
     for (var x = b.x; x <= b.y; x++) {
         for (var y = b.z; y <= b.w; y++) {
@@ -65,24 +72,30 @@ fn main(
                 pos[m] = p;
                 end[m] = e;
                 head[m] = select(NONE, grid_nodes[min(p, n_grid - 1u)], p < e);
+                expected += e - min(p, e);
                 m++;
             }
         }
     }
     var out = offsets[si] - d.base;
     let out_end = min(offsets[si + 1u] - d.base, arrayLength(&votes));
+    var visited = 0u;
     loop {
-        var best = NONE;
+        // The smallest head, without an inner loop (fewer loop iterations).
+        var best = head[0];
         var bk = 0u;
-        for (var k = 0u; k < m; k++) {
-            if head[k] < best {
-                best = head[k];
-                bk = k;
-            }
-        }
+        if head[1] < best { best = head[1]; bk = 1u; }
+        if head[2] < best { best = head[2]; bk = 2u; }
+        if head[3] < best { best = head[3]; bk = 3u; }
+        if head[4] < best { best = head[4]; bk = 4u; }
+        if head[5] < best { best = head[5]; bk = 5u; }
+        if head[6] < best { best = head[6]; bk = 6u; }
+        if head[7] < best { best = head[7]; bk = 7u; }
+        if head[8] < best { best = head[8]; bk = 8u; }
         if best == NONE {
             break;
         }
+        visited++;
         let g = pos[bk];
         pos[bk] = g + 1u;
         head[bk] = select(NONE, grid_nodes[min(g + 1u, n_grid - 1u)], g + 1u < end[bk]);
@@ -91,5 +104,8 @@ fn main(
             votes[out] = cast_vote(s, nodes[best], grid.zero);
             out++;
         }
+    }
+    if visited != expected || out != out_end {
+        status[si] |= 2u;
     }
 }

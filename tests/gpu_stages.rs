@@ -7,7 +7,7 @@ mod common;
 use common::clustered_windows;
 use maght::features::{FeatureIndex, matches_brute_force};
 use maght::gpu::feature_grid::{FeatureGrid, GridPlan, feature_grid, grid_plan};
-use maght::gpu::grid_count::{VoteGrid, grid_count};
+use maght::gpu::grid_count::{VoteGrid, compact, grid_count};
 use maght::gpu::layout::{CountParams, Dispatch, GridParams, Slot};
 use maght::gpu::prefix_sum::prefix_sum;
 use maght::gpu::range_match::range_match;
@@ -88,13 +88,14 @@ fn layouts_match_the_wgsl_structs() {
         ("CountParams", std::mem::size_of::<CountParams>()),
         ("Slot", std::mem::size_of::<Slot>()),
     ];
-    assert_eq!(rust.map(|(_, s)| s), [32, 32, 20, 32, 16, 32, 8]);
+    assert_eq!(rust.map(|(_, s)| s), [32, 32, 20, 32, 16, 48, 8]);
     // ... equal naga's layout of the WGSL structs, in every stage.
     for source in [
         shaders::FEATURE_GRID,
         shaders::RANGE_MATCH,
         shaders::VOTE,
         shaders::GRID_COUNT,
+        shaders::COMPACT,
         shaders::PREFIX_SUM,
     ] {
         let module =
@@ -296,22 +297,32 @@ fn vote_matches_mirror() {
 }
 
 #[test]
-fn grid_count_matches_mirror() {
+fn grid_count_and_compact_match_mirror() {
     let gpu = gpu_or_skip!();
     let mut r = rng(5);
-    // Paper parameters, a coarse yaw (a single bin) and a fine one.
-    for (eps, yaw_scale, min_pts) in [(0.5, 5.0, 8), (1.0, 0.3, 4), (0.2, 20.0, 3)] {
+    // Paper parameters, a coarse yaw (a single bin), a fine one, and a tiny
+    // budget (undecided votes).
+    for (eps, yaw_scale, min_pts, budget) in [
+        (0.5, 5.0, 8, None),
+        (1.0, 0.3, 4, None),
+        (0.2, 20.0, 3, None),
+        (0.5, 5.0, 8, Some(10)),
+    ] {
         let (votes, offsets) = clustered_windows(&mut r, 150, eps, yaw_scale);
-        let grid = VoteGrid::new(eps as f64, yaw_scale as f64, min_pts, 40.0);
-        let want = grid_count(&grid, &votes, &offsets);
+        let mut grid = VoteGrid::new(eps as f64, yaw_scale as f64, min_pts, 40.0);
+        if let Some(b) = budget {
+            grid.params.budget = b;
+        }
+        let keep = grid_count(&grid, &votes, &offsets);
+        let (window_kept, kept) = compact(&votes, &keep, &offsets);
         let got = gpu.grid_count(&grid, &votes, &offsets).unwrap();
-        assert_eq!(got.keep, want.keep, "eps {eps}");
-        assert_eq!(got.window_kept, want.window_kept, "eps {eps}");
-        assert_eq!(got.compact, want.compact, "eps {eps}");
-        let kept = want.compact.len();
+        assert_eq!(got.keep, keep, "eps {eps}");
+        assert_eq!(got.window_kept, window_kept, "eps {eps}");
+        assert_eq!(got.compact, kept, "eps {eps}");
+        let n = kept.len();
         assert!(
-            kept > 0 && kept < votes.len(),
-            "the filter should keep some, not all: {kept} of {}",
+            n > 0 && n < votes.len(),
+            "the filter should keep some, not all: {n} of {}",
             votes.len()
         );
     }

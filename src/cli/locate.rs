@@ -28,7 +28,9 @@ pub struct LocateArgs {
     /// Also write found windows as TUM poses (first sample, in w) for evo.
     #[arg(long)]
     pub tum_out: Option<PathBuf>,
-    /// Which implementation runs the localizer.
+    /// Which implementation runs the localizer: cpu; gpu (fails when no GPU
+    /// adapter can be used); auto (a hardware GPU when there is one, else
+    /// the CPU, saying which on stderr). Results are the same on all three.
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     pub backend: Backend,
     /// Fixed body-from-magnetometer rotation as qx,qy,qz,qw [default: identity].
@@ -53,29 +55,29 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     let recording = Recording::new(&odometry, &mag, &body_from_mag, params.lambda, &args.mag)?;
     let n = recording.require_windows(&params)?;
     let localizer = Localizer::new(&map, &params)?;
+    // `gpu` fails here (exit code 1) when there is no usable adapter; `auto`
+    // falls back to the CPU and says why.
+    let backend = maght::gpu::open_backend(args.backend, &localizer)?;
+    if let Some(notice) = &backend.notice {
+        ui.info(notice);
+    }
     ui.info(format!(
         "map: {} nodes; recording: {} samples, {:.1} m of path, {n} windows; backend: {}",
         map.len(),
         recording.samples.len(),
         recording.path_length(),
-        match args.backend {
-            Backend::Gpu => "gpu",
-            _ => "cpu",
-        }
+        backend.localizer.describe()
     ));
-    if args.backend == Backend::Gpu {
-        anyhow::bail!(maght::Error::Gpu(
-            "the GPU backend is not built into this version; use --backend cpu".into()
-        ));
-    }
     let windows: Vec<_> = (0..n)
         .map(|k| localizer.prepare(&recording.window(k, &params)))
         .collect();
     let t_locate = Instant::now();
     let bar = ui.progress(n as u64, "locate");
     let mut out = Vec::with_capacity(n);
-    for chunk in windows.chunks(4096) {
-        out.extend(localizer.locate_batch(chunk));
+    // Chunks keep the progress bar moving; the GPU backend chunks further
+    // by its device limits.
+    for chunk in windows.chunks(8192) {
+        out.extend(backend.localizer.locate_batch(chunk)?);
         bar.inc(chunk.len() as u64);
     }
     bar.finish_and_clear();

@@ -22,8 +22,8 @@ use std::time::Instant;
 const MAX_COORD: f32 = 1e15;
 /// Default most samples per chunk (32 MiB of samples).
 const DEFAULT_SAMPLES: usize = 1 << 20;
-/// Default most votes per chunk (about 300 MiB of vote, table and
-/// compaction buffers).
+/// Default most votes per chunk (at most 96 bytes of buffers per vote:
+/// about 400 MiB).
 const DEFAULT_VOTES: usize = 1 << 22;
 const VOTE_BYTES: u64 = std::mem::size_of::<Vote>() as u64;
 const SAMPLE_BYTES: u64 = std::mem::size_of::<Sample>() as u64;
@@ -84,7 +84,8 @@ pub struct StageTimes {
     pub match_s: f64,
     /// vote (s).
     pub vote_s: f64,
-    /// grid_count, its prefix sum and compaction (s).
+    /// grid_count (hashing, sorting by cell, the ε counts), its prefix
+    /// sums and the compaction (s).
     pub count_s: f64,
     /// Read-backs of offsets and candidates (s).
     pub readback_s: f64,
@@ -135,14 +136,11 @@ pub struct GpuLocalizer<'a> {
     pool: Mutex<Pool>,
 }
 
-/// A run of windows whose candidates were read back, for the refinement.
+/// Windows whose candidates were read back, for the refinement.
 struct Job {
-    /// Indices of the windows in the batch.
-    windows: Vec<usize>,
-    /// Votes cast per window.
-    votes: Vec<u32>,
-    /// `kept[k]..kept[k + 1]` are window k's candidates in `candidates`.
-    kept: Vec<u32>,
+    /// Per window: its index in the batch, its vote count, and the range of
+    /// its candidates in `candidates`.
+    windows: Vec<(usize, u32, std::ops::Range<usize>)>,
     candidates: Vec<Vote>,
 }
 
@@ -171,7 +169,8 @@ impl<'a> GpuLocalizer<'a> {
                 .iter()
                 .all(|v| v.is_finite() && v.abs() <= MAX_COORD);
             let h2 = f64::from(n.hx).powi(2) + f64::from(n.hy).powi(2);
-            if !pos_ok || !((h2 - 1.0).abs() <= HEADING_TOLERANCE) {
+            let unit = (h2 - 1.0).abs() <= HEADING_TOLERANCE;
+            if !pos_ok || !unit {
                 cpu_only = Some(format!(
                     "map node {i} has a non-finite position or a heading that is not a unit vector"
                 ));
@@ -218,7 +217,9 @@ impl<'a> GpuLocalizer<'a> {
                     .iter()
                     .all(|v| v.is_finite() && v.abs() <= MAX_COORD);
                 let h2 = f64::from(s.hx).powi(2) + f64::from(s.hy).powi(2);
-                pos_ok && (h2 - 1.0).abs() <= HEADING_TOLERANCE && !(s.delta > reach)
+                pos_ok
+                    && (h2 - 1.0).abs() <= HEADING_TOLERANCE
+                    && (s.delta.is_nan() || s.delta <= reach)
             })
     }
 
@@ -295,16 +296,13 @@ impl<'a> GpuLocalizer<'a> {
                     let done: Vec<(usize, WindowResult)> = job
                         .windows
                         .par_iter()
-                        .enumerate()
-                        .map(|(k, &i)| {
-                            let cand =
-                                &job.candidates[job.kept[k] as usize..job.kept[k + 1] as usize];
+                        .map(|(i, votes, range)| {
+                            let cand = &job.candidates[range.clone()];
                             let clustering = dbscan(cand, &dp);
                             let est = estimate(cand, &clustering);
                             (
-                                i,
-                                self.localizer
-                                    .finish(&windows[i], job.votes[k] as usize, est),
+                                *i,
+                                self.localizer.finish(&windows[*i], *votes as usize, est),
                             )
                         })
                         .collect();
@@ -408,19 +406,29 @@ impl<'a> GpuLocalizer<'a> {
         let t = Instant::now();
         let samples_buf = pool.get(gpu, "samples", u64::from(n_samples) * SAMPLE_BYTES);
         let counts_bytes = (u64::from(n_samples) + 1) * 4;
+        let status_bytes = u64::from(n_samples) * 4;
         let counts = pool.get(gpu, "counts", counts_bytes);
+        let status = pool.get(gpu, "status", status_bytes);
         gpu.write(&samples_buf, &samples);
         gpu.run("upload", |enc| {
-            enc.clear_buffer(&counts, 0, Some(counts_bytes.next_multiple_of(4)));
+            enc.clear_buffer(&counts, 0, Some(counts_bytes));
+            enc.clear_buffer(&status, 0, Some(status_bytes));
             Ok(())
         })?;
         times.upload_s += t.elapsed().as_secs_f64();
 
         let t = Instant::now();
         gpu.run("range_match", |enc| {
-            gpu.encode_range_match(enc, &self.grid, &samples_buf, &counts, 0, n_samples)?;
-            gpu.encode_prefix_sum(enc, &counts, n_samples + 1)?;
-            Ok(())
+            gpu.encode_range_match(
+                enc,
+                &self.grid,
+                &samples_buf,
+                &counts,
+                &status,
+                0,
+                n_samples,
+            )?;
+            gpu.encode_prefix_sum(enc, &counts, n_samples + 1)
         })?;
         times.match_s += t.elapsed().as_secs_f64();
 
@@ -458,22 +466,15 @@ impl<'a> GpuLocalizer<'a> {
             runs.push(run_start..chunk.len());
         }
 
+        let bufs = SampleBuffers {
+            samples: &samples_buf,
+            offsets: &counts,
+            status: &status,
+        };
         for run in runs {
             let job = self.run_votes(
-                &samples_buf,
-                &counts,
-                &offsets,
-                &first,
-                &n_votes,
-                run.clone(),
-                vote_grid,
-                pool,
-                times,
+                &bufs, &offsets, &first, &n_votes, chunk, run, vote_grid, pool, times, cpu_path,
             )?;
-            let job = Job {
-                windows: chunk[run].to_vec(),
-                ..job
-            };
             tx.send(job)
                 .map_err(|_| Error::Gpu("the refinement thread stopped".into()))?;
         }
@@ -481,33 +482,50 @@ impl<'a> GpuLocalizer<'a> {
     }
 
     /// Casts, filters and reads back the votes of the chunk's windows `run`.
+    /// Windows the GPU could not finish go to `cpu_path`.
     #[allow(clippy::too_many_arguments)]
     fn run_votes(
         &self,
-        samples_buf: &wgpu::Buffer,
-        offsets_buf: &wgpu::Buffer,
+        sb: &SampleBuffers<'_>,
         offsets: &[u32],
         first: &[u32],
         n_votes: &[u32],
+        chunk: &[usize],
         run: std::ops::Range<usize>,
         vote_grid: &GpuVoteGrid,
         pool: &mut Pool,
         times: &mut StageTimes,
+        cpu_path: &mut Vec<usize>,
     ) -> Result<Job> {
         let gpu = &*self.gpu;
-        let votes_of_run = n_votes[run.clone()].to_vec();
+        let votes_of_run = &n_votes[run.clone()];
         let n_windows = run.len() as u32;
         let s0 = first[run.start];
         let s1 = first[run.end];
         let base = offsets[s0 as usize];
         let nv = offsets[s1 as usize] - base;
         if nv == 0 {
-            return Ok(Job {
+            // Nothing to cast (the count pass may still have given up on a
+            // sample, which its status says).
+            let status: Vec<u32> = gpu.read_at(
+                sb.status,
+                s0 as usize,
+                (s1 - s0) as usize,
+                "status read-back",
+            )?;
+            let mut job = Job {
                 windows: Vec::new(),
-                votes: votes_of_run,
-                kept: vec![0; run.len() + 1],
                 candidates: Vec::new(),
-            });
+            };
+            for k in run {
+                let own = (first[k] - s0) as usize..(first[k + 1] - s0) as usize;
+                if status[own].iter().any(|&s| s != 0) {
+                    cpu_path.push(chunk[k]);
+                } else {
+                    job.windows.push((chunk[k], 0, 0..0));
+                }
+            }
+            return Ok(job);
         }
         times.vote_chunks += 1;
         times.votes += u64::from(nv);
@@ -518,22 +536,22 @@ impl<'a> GpuLocalizer<'a> {
             gpu.encode_vote(
                 enc,
                 &self.grid,
-                samples_buf,
-                offsets_buf,
+                sb.samples,
+                sb.offsets,
                 &votes,
+                sb.status,
                 s0,
                 s1 - s0,
                 base,
-            )?;
-            Ok(())
+            )
         })?;
         times.vote_s += t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        let layout = window_layout(&votes_of_run);
-        let slots = u64::from(layout[layout.len() - 1]);
+        let layout = window_layout(votes_of_run);
+        let n_slots = layout[layout.len() - 1];
         debug_assert_eq!(
-            slots,
+            u64::from(n_slots),
             votes_of_run
                 .iter()
                 .map(|&n| u64::from(table_size(n)))
@@ -541,47 +559,80 @@ impl<'a> GpuLocalizer<'a> {
         );
         let windows_buf = pool.get(gpu, "windows", layout.len() as u64 * 4);
         gpu.write(&windows_buf, &layout);
+        let slots = u64::from(n_slots);
         let table_bytes = slots * SLOT_BYTES;
-        let keep_bytes = (u64::from(nv) + 1) * 4;
+        let cell_bytes = (slots + 2) * 4;
+        let flags_bytes = (u64::from(nv) + 1) * 4;
         let kept_bytes = (u64::from(n_windows) + 2) * 4;
         let table = pool.get(gpu, "table", table_bytes);
-        let keep = pool.get(gpu, "keep", keep_bytes);
+        let cell_start = pool.get(gpu, "cell start", cell_bytes);
+        let by_cell = pool.get(gpu, "by cell", u64::from(nv) * 4);
+        let flags = pool.get(gpu, "flags", flags_bytes);
         let compact = pool.get(gpu, "compact", u64::from(nv) * VOTE_BYTES);
         let window_kept = pool.get(gpu, "window kept", kept_bytes);
+        let bufs = CountBuffers {
+            votes: &votes,
+            windows: &windows_buf,
+            table: &table,
+            cell_start: &cell_start,
+            by_cell: &by_cell,
+            flags: &flags,
+            compact: &compact,
+            window_kept: &window_kept,
+        };
         gpu.run("grid_count", |enc| {
             enc.clear_buffer(&table, 0, Some(table_bytes));
-            enc.clear_buffer(&keep, 0, Some(keep_bytes));
-            enc.clear_buffer(&window_kept, 0, Some(kept_bytes));
-            let bufs = CountBuffers {
-                votes: &votes,
-                windows: &windows_buf,
-                table: &table,
-                keep: &keep,
-                compact: &compact,
-                window_kept: &window_kept,
-            };
-            gpu.encode_grid_count(enc, vote_grid, &bufs, nv, n_windows)?;
-            Ok(())
+            enc.clear_buffer(&cell_start, 0, Some(cell_bytes));
+            enc.clear_buffer(&flags, 0, Some(flags_bytes));
+            gpu.encode_grid_count(enc, vote_grid, &bufs, nv, n_windows, n_slots)
         })?;
         times.count_s += t.elapsed().as_secs_f64();
 
         let t = Instant::now();
         let kept: Vec<u32> =
             gpu.read(&window_kept, n_windows as usize + 2, "candidates read-back")?;
+        let status: Vec<u32> = gpu.read_at(
+            sb.status,
+            s0 as usize,
+            (s1 - s0) as usize,
+            "status read-back",
+        )?;
+        let mut job = Job {
+            windows: Vec::with_capacity(run.len()),
+            candidates: Vec::new(),
+        };
         if kept[n_windows as usize + 1] != 0 {
-            return Err(Error::Gpu("grid_count: a hash table overflowed".into()));
+            // A hash-table insertion failed: nothing of this run can be
+            // trusted, so all of it goes to the CPU path.
+            cpu_path.extend(&chunk[run]);
+            times.readback_s += t.elapsed().as_secs_f64();
+            return Ok(job);
         }
         let total = kept[n_windows as usize];
-        let candidates: Vec<Vote> = gpu.read(&compact, total as usize, "candidates read-back")?;
+        job.candidates = gpu.read(&compact, total as usize, "candidates read-back")?;
         times.readback_s += t.elapsed().as_secs_f64();
         times.candidates += u64::from(total);
-        Ok(Job {
-            windows: Vec::new(),
-            votes: votes_of_run,
-            kept: kept[..=n_windows as usize].to_vec(),
-            candidates,
-        })
+        for (j, k) in run.enumerate() {
+            let own = (first[k] - s0) as usize..(first[k + 1] - s0) as usize;
+            if status[own].iter().any(|&s| s != 0) {
+                // The GPU gave up on a sample of this window (see range_match.wgsl).
+                cpu_path.push(chunk[k]);
+            } else {
+                job.windows
+                    .push((chunk[k], n_votes[k], kept[j] as usize..kept[j + 1] as usize));
+            }
+        }
+        Ok(job)
     }
+}
+
+/// The per-sample buffers of a chunk.
+struct SampleBuffers<'a> {
+    samples: &'a wgpu::Buffer,
+    /// The prefix sum of the match counts.
+    offsets: &'a wgpu::Buffer,
+    /// Per sample: nonzero when the GPU gave up on it.
+    status: &'a wgpu::Buffer,
 }
 
 /// The chunk caps from the options and the device limits: every buffer of a
@@ -597,8 +648,8 @@ fn caps(gpu: &Gpu, options: &GpuOptions, n_grid: usize) -> Caps {
         .min(binding / 4 - 1)
         .min(by_count)
         .max(1);
-    // Votes: the vote and compact buffers, the keep flags and the tables
-    // (fewer than 4 slots per vote, see table_size).
+    // Votes: the vote and compact buffers, the flags, by_cell, the tables
+    // and cell starts (fewer than 4 slots per vote, see table_size).
     let votes = (options.max_votes_per_chunk.unwrap_or(DEFAULT_VOTES) as u64)
         .min(binding / VOTE_BYTES)
         .min(binding / (4 * SLOT_BYTES))

@@ -29,6 +29,7 @@ pub(crate) struct Kernels {
     pub(crate) range_match: Kernel,
     pub(crate) vote: Kernel,
     pub(crate) grid_count: Kernel,
+    pub(crate) compact: Kernel,
     pub(crate) prefix_sum: Kernel,
 }
 
@@ -104,6 +105,7 @@ impl Gpu {
             range_match: Kernel::new(&device, "range_match", shaders::RANGE_MATCH),
             vote: Kernel::new(&device, "vote", shaders::VOTE),
             grid_count: Kernel::new(&device, "grid_count", shaders::GRID_COUNT),
+            compact: Kernel::new(&device, "compact", shaders::COMPACT),
             prefix_sum: Kernel::new(&device, "prefix_sum", shaders::PREFIX_SUM),
         };
         let gpu = Gpu {
@@ -350,15 +352,28 @@ impl Gpu {
         result
     }
 
-    /// Reads `len` items of type `T` from the start of `buffer` through a
-    /// `MAP_READ` staging buffer (empty reads do nothing).
+    /// Reads `len` items of type `T` from the start of `buffer`.
     pub(crate) fn read<T: Pod>(
         &self,
         buffer: &wgpu::Buffer,
         len: usize,
         what: &str,
     ) -> Result<Vec<T>> {
-        let bytes = (len * std::mem::size_of::<T>()) as u64;
+        self.read_at(buffer, 0, len, what)
+    }
+
+    /// Reads items `first..first + len` of type `T` from `buffer` through a
+    /// `MAP_READ` staging buffer (empty reads do nothing).
+    pub(crate) fn read_at<T: Pod>(
+        &self,
+        buffer: &wgpu::Buffer,
+        first: usize,
+        len: usize,
+        what: &str,
+    ) -> Result<Vec<T>> {
+        let item = std::mem::size_of::<T>() as u64;
+        let offset = first as u64 * item;
+        let bytes = len as u64 * item;
         if bytes == 0 {
             return Ok(Vec::new());
         }
@@ -370,7 +385,7 @@ impl Gpu {
             mapped_at_creation: false,
         });
         self.run(what, |encoder| {
-            encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, bytes);
+            encoder.copy_buffer_to_buffer(buffer, offset, &staging, 0, bytes);
             Ok(())
         })?;
         let (tx, rx) = std::sync::mpsc::channel();

@@ -1,13 +1,15 @@
 //! Stage `grid_count`: an exact filter that sends to the CPU only the votes
-//! DBSCAN can put in a cluster.
+//! DBSCAN can put in a cluster; then stage `compact` writes them in order.
 //!
-//! Shader: `shaders/grid_count.wgsl`; [`grid_count`] is its CPU mirror (the
-//! same cells, hashes and table layout, filled sequentially).
+//! Shaders: `shaders/grid_count.wgsl` and `shaders/compact.wgsl`;
+//! [`grid_count`] and [`compact`] are their CPU mirrors (the same cells,
+//! hashes, tests and budgets; only the order of the votes inside a cell
+//! differs, which no output depends on).
 //!
 //! # The vote grid
 //!
 //! DBSCAN ([`cluster::dbscan`](crate::cluster::dbscan)) works in R⁵ on
-//! `(x, y, z, r·c, r·s)` with radius ε. Each vote falls in a 4-D cell:
+//! `(x, y, z, r·c, r·s)` with radius ε, in f64. Each vote falls in a 4-D cell:
 //!
 //! - `x`, `y`, `z` in cells of side `h = (ε + 4·B·2⁻²⁴)·(1 + 10⁻⁶)`, where
 //!   `B` bounds `|x|, |y|, |z|` over the batch: the cell coordinate is
@@ -18,52 +20,69 @@
 //!   votes within ε have `|(c, s)₁ − (c, s)₂| ≤ ε/r`, and since every
 //!   `|(c, s)| ≥ ρ = 1 − 3·10⁻⁵` (the host checks that headings are unit to
 //!   10⁻⁵, which with f32 rounding gives this bound), the angle between them
-//!   is at most `θ = 2·asin(ε/(2rρ))`, because the chord between two vectors
-//!   of norm at least ρ at angle φ is at least `2ρ·sin(φ/2)`. Bins at least
+//!   is at most `θ = 2·asin(ε/(2rρ))`: the chord between two vectors of norm
+//!   at least ρ at angle φ is at least `2ρ·sin(φ/2)`. Bins at least
 //!   `θ·(1 + 10⁻⁴) + 10⁻⁶` wide therefore put such votes in the same or
 //!   cyclically adjacent bins. There are `8·k_sub` bins, `k_sub` per octant;
 //!   the octant comes from signs and `|c|` vs `|s|` (exact), the bin inside
-//!   it from comparisons `b ≥ fl(tan(k·w) · a)` against f32 thresholds
-//!   (products and comparisons only, so the GPU and the CPU compute the same
-//!   bin bit for bit, and no atan2 is needed; the thresholds' rounding moves
-//!   the bin edges by about 10⁻⁷ rad, well inside the margin). When θ is
-//!   too large for 8 bins, there is a single bin and yaw does not filter.
+//!   it from comparisons `b ≥ fl(tan(k·w) · a)` against f32 thresholds —
+//!   products and comparisons only, so the GPU and the CPU compute the same
+//!   bin bit for bit and no atan2 is needed (the thresholds' rounding moves
+//!   the bin edges by about 10⁻⁷ rad, well inside the margin). The bins
+//!   wrap at yaw 0, not at ±π; either is fine since neighbours are taken
+//!   modulo `n_bins`. When θ is too large for 8 bins there is a single bin.
 //!
 //! The neighbourhood of a cell is the 3⁴ = 81 cells at offsets −1, 0, 1 in
 //! each coordinate, the yaw bin taken modulo `n_bins` (27 cells with a
 //! single bin). The ε-ball of any vote lies in its cell's neighbourhood.
-//!
-//! Each window has its own open-addressing hash table with linear probing,
-//! a power of two of at least twice its vote count, keyed by a 32-bit hash of
-//! the cell ([`cell_key`]). Distinct cells with equal hashes share a slot:
-//! that only adds to the counts, which therefore stay upper bounds.
+//! Each window has its own open-addressing hash table with linear probing
+//! (a power of two of at least twice its vote count) keyed by a 32-bit hash
+//! of the cell ([`cell_key`]); cells with equal hashes share a slot, which
+//! only adds votes to examine. The votes are then sorted by slot (count →
+//! prefix sum → write), so each cell's votes can be listed.
 //!
 //! # The filter
 //!
-//! `S(C)`, computed by any vote of cell C, is the sum of the slot counts of
-//! C's neighbour cells; a cell is a **candidate** when `S(C) ≥ min_pts`. A
-//! vote is **kept** when a cell of its neighbourhood is a candidate (that is,
-//! it lies in a candidate cell or in a neighbour of one). Kept votes are
-//! compacted in their original order (count → prefix sum → write).
+//! [`near`] is a conservative ε test in f32: true whenever the f64 DBSCAN
+//! distance is at most ε (each f32 term is within `9·2⁻²⁴` of the exact one,
+//! and the threshold is `ε²·(1 + 10⁻⁵)`). For each vote v:
+//!
+//! - **CORE** when at least `min_pts` votes of its neighbourhood pass
+//!   `near(v, ·)` — an upper bound of `|N(v)|` —, or when its neighbourhood
+//!   holds more than `budget` votes (undecided: taken as CORE);
+//! - **KEEP** when CORE, or when a CORE vote of its neighbourhood passes
+//!   `near`, or when its neighbourhood holds more than `budget` votes.
+//!
+//! Scans stop early only on success, so the flags do not depend on the order
+//! of the votes inside a cell: GPU and mirror agree exactly. The budget (and
+//! a loop cut short by the implementation, as llvmpipe does after 65535
+//! iterations) only ever keeps more votes. Kept votes are compacted in their
+//! original order and read back.
+//!
+//! A cell-level filter alone (keep the votes near a cell whose
+//! neighbourhood holds `min_pts` votes) is exact too, but on a building-sized
+//! map with many votes per window it kept about 90% of them, leaving the CPU
+//! DBSCAN as much work as before; the per-vote test keeps little more than
+//! the cluster members.
 //!
 //! # Why DBSCAN on the kept votes W gives the clusters of all votes V
 //!
-//! Write `N_V(v)` for the votes of V within ε of v (v included).
-//! 1. `N_V(v)` lies in the neighbourhood of `cell(v)`, so
-//!    `|N_V(v)| ≤ S(cell(v))`. Hence a core vote of V (`|N_V(v)| ≥ min_pts`)
-//!    is in a candidate cell, so it is kept, and so is all of `N_V(v)` (every
-//!    vote there has `cell(v)`, a candidate, in its neighbourhood):
-//!    `N_W(v) = N_V(v)` and v is core in W.
-//! 2. Conversely `N_W(v) ⊆ N_V(v)`, so a core vote of W is core in V. The
-//!    core sets are equal, and all of them are in W.
-//! 3. Core votes are linked by the same distances in W and V, so the
+//! Write `N_V(v)` for the votes of V within ε of v (v included). Since the
+//! ε-ball of v lies in its neighbourhood and `near` accepts it, a core vote
+//! of V (`|N_V(v)| ≥ min_pts`) is CORE; every `u ∈ N_V(v)` then has the CORE
+//! vote v in its neighbourhood with `near(u, v)`, so it is KEEP. Hence
+//! `core(V) ∪ N_V(core(V)) ⊆ W ⊆ V`, and for any such W:
+//! 1. a core vote v of V has `N_V(v) ⊆ W`, so `N_W(v) = N_V(v)`: core in W;
+//!    conversely `N_W(v) ⊆ N_V(v)`, so a core vote of W is core in V. The
+//!    core sets are equal.
+//! 2. Core votes are linked by the same distances in W and V, so the
 //!    connected components are the same.
-//! 4. A border vote of V (not core, within ε of a core vote u) is in
+//! 3. A border vote of V (not core, within ε of a core vote u) is in
 //!    `N_V(u) ⊆ W` with the same core neighbours, so it is a border of the
 //!    same clusters in W. A vote of W that is noise in V has no core
 //!    neighbour in V, hence none in W: noise in both. Votes left out are
 //!    noise in V.
-//! 5. W keeps the order of V, so the clusters, numbered by their smallest
+//! 4. W keeps the order of V, so the clusters, numbered by their smallest
 //!    core vote, get the same numbers, and each border picks the same
 //!    lowest-numbered cluster.
 //!
@@ -73,8 +92,9 @@
 //! ([`estimate`](crate::estimate::estimate)). `tests/gpu_exactness.rs`
 //! checks this on random clustered votes against the full DBSCAN.
 
-use super::layout::{CANDIDATE, CountParams, EMPTY, Slot};
+use super::layout::{CountParams, EMPTY};
 use crate::layout::Vote;
+use rustc_hash::FxHashMap;
 use std::f64::consts::FRAC_PI_4;
 
 /// Smallest norm of `(c, s)` the yaw bins are built for (see the module
@@ -85,6 +105,10 @@ pub const MIN_YAW_NORM: f64 = 1.0 - 3e-5;
 pub const HEADING_TOLERANCE: f64 = 1e-5;
 /// Most yaw bins per octant.
 pub const MAX_BINS_PER_OCTANT: u32 = 4096;
+/// Default most votes a vote's neighbourhood may hold for its scans; more
+/// makes it CORE and KEEP undecided. It keeps every invocation far below the
+/// 65535 loop iterations llvmpipe allows (81 cells × 64 probes + this).
+pub const DEFAULT_BUDGET: u32 = 16_384;
 
 /// The geometry of the vote grid: uniform parameters and yaw thresholds.
 #[derive(Debug, Clone, PartialEq)]
@@ -133,6 +157,17 @@ impl VoteGrid {
                 .map(|k| (f64::from(k) * w).tan() as f32)
                 .collect()
         };
+        // The f32 neighbour test needs ε² and r² in f32's normal range;
+        // outside it, everything in the neighbourhood counts as near (still
+        // exact, only less selective).
+        let (r2, t2) = if (1e-15..=1e15).contains(&eps) && (1e-15..=1e15).contains(&yaw_scale) {
+            (
+                (yaw_scale * yaw_scale) as f32,
+                (eps * eps * (1.0 + 1e-5)) as f32,
+            )
+        } else {
+            (0.0, f32::INFINITY)
+        };
         VoteGrid {
             params: CountParams {
                 n_windows: 0,
@@ -141,6 +176,10 @@ impl VoteGrid {
                 k_sub,
                 inv_cell: (1.0 / cell) as f32,
                 n_votes: 0,
+                r2,
+                t2,
+                budget: DEFAULT_BUDGET,
+                zero: 0,
                 pad0: 0,
                 pad1: 0,
             },
@@ -225,6 +264,22 @@ impl VoteGrid {
             (cell[3] + d(27) + nb) % nb,
         ])
     }
+
+    /// The conservative ε test (`near` in the shader; see the module
+    /// documentation), with the same f32 operations in the same order.
+    #[inline]
+    pub fn near(&self, a: &Vote, b: &Vote) -> bool {
+        let (dx, dy, dz) = (a.x - b.x, a.y - b.y, a.z - b.z);
+        let (dc, ds) = (a.c - b.c, a.s - b.s);
+        let yaw = dc * dc + ds * ds;
+        let d2 = dx * dx + dy * dy + dz * dz + self.params.r2 * yaw;
+        d2 <= self.params.t2
+    }
+}
+
+/// The conservative ε test of `grid` (see [`VoteGrid::near`]).
+pub fn near(grid: &VoteGrid, a: &Vote, b: &Vote) -> bool {
+    grid.near(a, b)
 }
 
 fn fmix(mut h: u32) -> u32 {
@@ -275,10 +330,10 @@ pub fn window_layout(vote_counts: &[u32]) -> Vec<u32> {
     out
 }
 
-/// The result of `grid_count` for a run of windows.
+/// The result of the filter for a run of windows.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GridCountOutput {
-    /// 1 for a kept vote, 0 otherwise, per vote.
+    /// 1 for a kept vote, 0 otherwise, per vote (the output of `grid_count`).
     pub keep: Vec<u32>,
     /// For `w` in `0..=W`: the first kept vote of window `w` in
     /// [`Self::compact`] (the last entry is the number kept).
@@ -287,97 +342,95 @@ pub struct GridCountOutput {
     pub compact: Vec<Vote>,
 }
 
-fn lookup(table: &[Slot], key: u32) -> Option<usize> {
-    let mask = table.len() - 1;
-    let mut slot = key as usize & mask;
-    for _ in 0..table.len() {
-        match table[slot].key {
-            k if k == key => return Some(slot),
-            EMPTY => return None,
-            _ => slot = (slot + 1) & mask,
-        }
-    }
-    None
-}
+const CORE: u8 = 1;
+const KEEP: u8 = 2;
 
-/// CPU mirror of `shaders/grid_count.wgsl`: the kept votes of the windows
-/// whose votes are `votes[window_votes[w]..window_votes[w + 1]]`.
-pub fn grid_count(grid: &VoteGrid, votes: &[Vote], window_votes: &[u32]) -> GridCountOutput {
-    let min_pts = grid.params.min_pts;
-    let mut keep = vec![0u32; votes.len()];
+/// CPU mirror of `shaders/grid_count.wgsl`: the keep flag (0 or 1) of every
+/// vote of the windows whose votes are
+/// `votes[window_votes[w]..window_votes[w + 1]]`.
+pub fn grid_count(grid: &VoteGrid, votes: &[Vote], window_votes: &[u32]) -> Vec<u32> {
+    let p = &grid.params;
+    let mut flags = vec![0u8; votes.len()];
     for w in 0..window_votes.len().saturating_sub(1) {
         let range = window_votes[w] as usize..window_votes[w + 1] as usize;
-        let size = table_size(range.len() as u32) as usize;
-        if size == 0 {
-            continue;
-        }
-        let mut table = vec![Slot::default(); size];
         let cells: Vec<[i32; 4]> = votes[range.clone()]
             .iter()
             .map(|v| grid.vote_cell(v))
             .collect();
-        // phase 0: count.
-        let mut own = Vec::with_capacity(cells.len());
-        for &c in &cells {
-            let key = cell_key(c);
-            let mut slot = key as usize & (size - 1);
-            while table[slot].key != EMPTY && table[slot].key != key {
-                slot = (slot + 1) & (size - 1);
-            }
-            table[slot].key = key;
-            table[slot].count += 1;
-            own.push(slot);
+        // The slots: votes by cell key (cells with equal keys share one).
+        let mut members: FxHashMap<u32, Vec<usize>> = FxHashMap::default();
+        for (k, &c) in cells.iter().enumerate() {
+            members
+                .entry(cell_key(c))
+                .or_default()
+                .push(range.start + k);
         }
-        // phase 1: candidate cells (reading counts only, as on the GPU).
-        let mut candidate = vec![false; size];
-        for (&c, &slot) in cells.iter().zip(&own) {
-            let mut total = table[slot].count & !CANDIDATE;
-            for t in 0..81 {
-                if total >= min_pts {
-                    break;
-                }
-                if t == 40 {
+        for phase in [CORE, KEEP] {
+            let want = if phase == CORE { p.min_pts } else { 1 };
+            for (k, &c) in cells.iter().enumerate() {
+                let v = range.start + k;
+                if phase == KEEP && flags[v] & CORE != 0 {
+                    flags[v] |= KEEP;
                     continue;
                 }
-                if let Some(n) = grid.neighbour(c, t)
-                    && let Some(s) = lookup(&table, cell_key(n))
-                {
-                    total += table[s].count & !CANDIDATE;
+                let (mut found, mut examined, mut unsure) = (0u32, 0u32, false);
+                for t in 0..81 {
+                    if found >= want {
+                        break;
+                    }
+                    let Some(n) = grid.neighbour(c, t) else {
+                        continue;
+                    };
+                    let Some(list) = members.get(&cell_key(n)) else {
+                        continue;
+                    };
+                    if examined as usize + list.len() > p.budget as usize {
+                        unsure = true;
+                        break;
+                    }
+                    examined += list.len() as u32;
+                    for &u in list {
+                        if found >= want {
+                            break;
+                        }
+                        let core_ok = phase == CORE || flags[u] & CORE != 0;
+                        if core_ok && grid.near(&votes[v], &votes[u]) {
+                            found += 1;
+                        }
+                    }
+                }
+                if found >= want || unsure {
+                    flags[v] |= if phase == CORE { CORE | KEEP } else { KEEP };
                 }
             }
-            if total >= min_pts {
-                candidate[slot] = true;
-            }
-        }
-        for (slot, &cand) in table.iter_mut().zip(&candidate) {
-            if cand {
-                slot.count |= CANDIDATE;
-            }
-        }
-        // phase 2: keep.
-        for (k, (&c, &slot)) in cells.iter().zip(&own).enumerate() {
-            let kept = table[slot].count & CANDIDATE != 0
-                || (0..81).any(|t| {
-                    t != 40
-                        && grid.neighbour(c, t).is_some_and(|n| {
-                            lookup(&table, cell_key(n))
-                                .is_some_and(|s| table[s].count & CANDIDATE != 0)
-                        })
-                });
-            keep[range.start + k] = u32::from(kept);
         }
     }
-    // Prefix sum and the two writes.
-    let mut scan = keep.clone();
+    flags.iter().map(|&f| u32::from(f & KEEP != 0)).collect()
+}
+
+/// CPU mirror of `shaders/compact.wgsl`: the kept votes in order, and the
+/// first kept vote of each window (`window_kept`, one entry per window and
+/// one past the last).
+pub fn compact(votes: &[Vote], keep: &[u32], window_votes: &[u32]) -> (Vec<u32>, Vec<Vote>) {
+    let mut scan = keep.to_vec();
     scan.push(0);
     super::prefix_sum::prefix_sum(&mut scan);
-    let compact = votes
+    let kept = votes
         .iter()
-        .zip(&keep)
+        .zip(keep)
         .filter(|&(_, &k)| k == 1)
         .map(|(v, _)| *v)
         .collect();
-    let window_kept = window_votes.iter().map(|&v| scan[v as usize]).collect();
+    (
+        window_votes.iter().map(|&v| scan[v as usize]).collect(),
+        kept,
+    )
+}
+
+/// The whole filter on the CPU: [`grid_count`] then [`compact`].
+pub fn candidate_filter(grid: &VoteGrid, votes: &[Vote], window_votes: &[u32]) -> GridCountOutput {
+    let keep = grid_count(grid, votes, window_votes);
+    let (window_kept, compact) = compact(votes, &keep, window_votes);
     GridCountOutput {
         keep,
         window_kept,

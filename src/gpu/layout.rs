@@ -64,28 +64,34 @@ pub struct CountParams {
     pub inv_cell: f32,
     /// Number of votes in the dispatch.
     pub n_votes: u32,
-    /// Padding to 32 bytes.
+    /// `r²` as f32, the weight of the yaw terms in the neighbour test.
+    pub r2: f32,
+    /// Squared radius of the conservative neighbour test (`ε²·(1 + 10⁻⁵)`).
+    pub t2: f32,
+    /// Most candidate neighbours a vote examines per phase before it is
+    /// kept undecided (conservatively).
+    pub budget: u32,
+    /// Always 0 (see [`GridParams::zero`]).
+    pub zero: u32,
+    /// Padding to 48 bytes.
     pub pad0: u32,
-    /// Padding to 32 bytes.
+    /// Padding to 48 bytes.
     pub pad1: u32,
 }
 
 /// One slot of a per-window hash table of `grid_count`: the key (a cell
-/// hash, 0 for an empty slot) and the number of votes with that key, whose
-/// bit 31 marks a candidate cell.
+/// hash, 0 for an empty slot) and the number of votes with that key.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Pod, Zeroable)]
 pub struct Slot {
     /// Cell hash; [`EMPTY`] when unused.
     pub key: u32,
-    /// Vote count, with [`CANDIDATE`] or'ed in.
+    /// Vote count (then, while votes are sorted by cell, a fill cursor).
     pub count: u32,
 }
 
 /// The key of an empty [`Slot`].
 pub const EMPTY: u32 = 0;
-/// The bit of [`Slot::count`] that marks a candidate cell.
-pub const CANDIDATE: u32 = 0x8000_0000;
 /// Invocations per workgroup of every stage (`WG` in `shaders/layout.wgsl`).
 pub const WORKGROUP: u32 = 256;
 /// Items per workgroup of `prefix_sum` (`BLOCK` in `shaders/prefix_sum.wgsl`).

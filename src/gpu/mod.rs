@@ -16,28 +16,37 @@
 //! 3. [`prefix_sum`]: the counts become offsets.
 //! 4. [`vote`]: per sample, the matches again, merged in node order, cast
 //!    into votes at the sample's offset: the canonical vote order.
-//! 5. [`grid_count`]: votes counted in ε-sized 4-D cells of per-window hash
-//!    tables; only the votes that DBSCAN could put in a cluster are kept,
-//!    compacted in order, and read back. The filter is exact (proof in
-//!    [`grid_count`]).
-//! 6. On the CPU: [`cluster::dbscan`](crate::cluster::dbscan) on the kept
+//! 5. [`grid_count`]: votes hashed into ε-sized 4-D cells of per-window
+//!    hash tables and sorted by cell; a conservative per-vote ε count marks
+//!    the votes that may be core, and keeps those and their neighbours.
+//!    The filter is exact (proof in [`grid_count`]).
+//! 6. `compact` (in [`grid_count`]): the kept votes, in order, read back.
+//! 7. On the CPU: [`cluster::dbscan`](crate::cluster::dbscan) on the kept
 //!    votes, [`estimate`](crate::estimate::estimate) and
 //!    [`Localizer::finish`], exactly as the CPU path does with all votes.
+//!
+//! Products in the shaders go through `opaque` (`shaders/layout.wgsl`) so
+//! that no compiler fuses them into FMAs: on IEEE 754 hardware the matches,
+//! votes, cells and flags are bit for bit those of the CPU mirrors, and the
+//! results equal the CPU path's exactly (the tests allow 1e-3 m / 1e-4 rad
+//! in case a driver rounds differently).
 //!
 //! # Chunking
 //!
 //! Windows are processed in chunks sized from the device's limits
 //! (`max_storage_buffer_binding_size`, `max_buffer_size`,
 //! `max_compute_workgroups_per_dimension`) and a fixed memory budget, so a
-//! batch of any size runs in bounded GPU memory (about 300 MiB at most). A
+//! batch of any size runs in bounded GPU memory (about 400 MiB at most by default). A
 //! chunk of samples is counted first; from the counts the host splits it into
 //! runs of windows whose votes fit one vote chunk. A window that alone has
 //! more votes (or samples) than a chunk holds is localized on the CPU path,
 //! which gives the reference result by definition; so does a window whose
 //! input breaks an assumption of the shaders (non-finite or huge positions,
-//! headings that are not unit vectors, δ beyond the grid's reach). No window
-//! is ever dropped. The CPU refinement of one run overlaps the GPU work of
-//! the next.
+//! headings that are not unit vectors, δ beyond the grid's reach), and so
+//! does a window on which the GPU gave up (every stage checks that its
+//! loops ran to the end: Mesa's llvmpipe, for one, stops each invocation
+//! after 65535 loop iterations). No window is ever dropped. The CPU
+//! refinement of one run overlaps the GPU work of the next.
 //!
 //! # Example
 //!

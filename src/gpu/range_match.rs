@@ -16,7 +16,7 @@ use crate::layout::{MapNode, Sample};
 /// sample with a negative or NaN δ, which matches nothing.
 pub fn candidate_cells(grid: &FeatureGrid, sample: &Sample) -> Vec<std::ops::Range<usize>> {
     let p = &grid.params;
-    if !(sample.delta >= 0.0) {
+    if sample.delta.is_nan() || sample.delta < 0.0 {
         return Vec::new();
     }
     let [x0, x1, y0, y1] = neighbour_box(sample.fxy, sample.fz, p);

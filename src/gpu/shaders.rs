@@ -18,5 +18,7 @@ pub const RANGE_MATCH: &str = stage!("range_match.wgsl");
 pub const VOTE: &str = stage!("vote.wgsl");
 /// `shaders/grid_count.wgsl`.
 pub const GRID_COUNT: &str = stage!("grid_count.wgsl");
+/// `shaders/compact.wgsl`.
+pub const COMPACT: &str = stage!("compact.wgsl");
 /// `shaders/prefix_sum.wgsl`.
 pub const PREFIX_SUM: &str = stage!("prefix_sum.wgsl");

@@ -4,7 +4,7 @@
 //! stages with the same functions as the batch driver.
 
 use super::context::Gpu;
-use super::feature_grid::{FeatureGrid, GridPlan};
+use super::feature_grid::{FeatureGrid, GridPlan, feature_grid};
 use super::grid_count::{GridCountOutput, VoteGrid, window_layout};
 use super::layout::{CountParams, Dispatch, GridParams, Slot};
 use crate::error::{Error, Result};
@@ -28,19 +28,52 @@ pub(crate) struct GpuVoteGrid {
     pub(crate) thresholds: wgpu::Buffer,
 }
 
-/// The buffers `grid_count` works on for one run of windows.
+/// The buffers `grid_count` and `compact` work on for one run of windows.
+/// The table, cell_start and flags buffers must start cleared.
 pub(crate) struct CountBuffers<'a> {
     pub(crate) votes: &'a wgpu::Buffer,
+    /// [`window_layout`] of the run.
     pub(crate) windows: &'a wgpu::Buffer,
+    /// The hash tables: `n_slots` [`Slot`]s.
     pub(crate) table: &'a wgpu::Buffer,
-    pub(crate) keep: &'a wgpu::Buffer,
+    /// `n_slots + 2` u32.
+    pub(crate) cell_start: &'a wgpu::Buffer,
+    /// `n_votes` u32.
+    pub(crate) by_cell: &'a wgpu::Buffer,
+    /// `n_votes + 1` u32.
+    pub(crate) flags: &'a wgpu::Buffer,
+    /// `n_votes` votes.
     pub(crate) compact: &'a wgpu::Buffer,
+    /// `n_windows + 2` u32.
     pub(crate) window_kept: &'a wgpu::Buffer,
 }
 
 impl Gpu {
-    /// Builds the feature grid of `nodes` on the GPU (`shaders/feature_grid.wgsl`).
+    /// Builds the feature grid of `nodes` on the GPU
+    /// (`shaders/feature_grid.wgsl`). Should the GPU not finish it (a loop
+    /// cut short, as llvmpipe does after 65535 iterations), the grid built
+    /// by the CPU mirror is uploaded instead: the same grid either way.
     pub fn build_feature_grid(&self, nodes: &[MapNode], plan: &GridPlan) -> Result<GpuGrid> {
+        let (grid, complete) = self.build_feature_grid_on_gpu(nodes, plan)?;
+        if complete {
+            return Ok(grid);
+        }
+        let host = feature_grid(nodes, plan);
+        let feat: Vec<f32> = host.feat.iter().flatten().copied().collect();
+        Ok(GpuGrid {
+            start: self.upload("grid start", &host.start),
+            sorted: self.upload("grid nodes", &host.nodes),
+            feat: self.upload("grid features", &feat),
+            ..grid
+        })
+    }
+
+    /// The GPU build of the feature grid, and whether it completed.
+    fn build_feature_grid_on_gpu(
+        &self,
+        nodes: &[MapNode],
+        plan: &GridPlan,
+    ) -> Result<(GpuGrid, bool)> {
         let p = plan.params;
         let n_cells =
             p.nx.checked_mul(p.ny)
@@ -91,7 +124,10 @@ impl Gpu {
             self.dispatch(enc, k, n, &bufs(&d2).each_ref())?;
             Ok(())
         })?;
-        Ok(GpuGrid {
+        // Phase 2 marks the nodes it could not place.
+        let cells: Vec<u32> = self.read(&node_cell, n as usize, "feature_grid read-back")?;
+        let complete = cells.iter().all(|&c| c != u32::MAX);
+        let grid = GpuGrid {
             params: p,
             params_buf,
             start,
@@ -99,7 +135,8 @@ impl Gpu {
             feat,
             nodes: nodes_buf,
             n_cells,
-        })
+        };
+        Ok((grid, complete))
     }
 
     /// Reads a resident feature grid back.
@@ -118,20 +155,27 @@ impl Gpu {
         })
     }
 
-    /// Runs `feature_grid` on the GPU and reads the grid back.
+    /// Runs `feature_grid` on the GPU and reads the grid back; an error if
+    /// the GPU could not finish it.
     pub fn feature_grid(&self, nodes: &[MapNode], plan: &GridPlan) -> Result<FeatureGrid> {
-        let grid = self.build_feature_grid(nodes, plan)?;
+        let (grid, complete) = self.build_feature_grid_on_gpu(nodes, plan)?;
+        if !complete {
+            return Err(Error::Gpu("feature_grid: a loop was cut short".into()));
+        }
         self.read_feature_grid(&grid)
     }
 
     /// Records `range_match` for samples `begin..begin + n` of `samples`,
-    /// writing their counts at the same indices of `counts`.
+    /// writing their counts (and status) at the same indices of `counts`
+    /// (and `status`).
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn encode_range_match(
         &self,
         enc: &mut wgpu::CommandEncoder,
         grid: &GpuGrid,
         samples: &wgpu::Buffer,
         counts: &wgpu::Buffer,
+        status: &wgpu::Buffer,
         begin: u32,
         n: u32,
     ) -> Result<()> {
@@ -148,6 +192,7 @@ impl Gpu {
             &grid.start,
             &grid.feat,
             counts,
+            status,
         ];
         self.dispatch(enc, &self.kernels.range_match, u64::from(n), &bufs)
     }
@@ -162,6 +207,7 @@ impl Gpu {
         samples: &wgpu::Buffer,
         offsets: &wgpu::Buffer,
         votes: &wgpu::Buffer,
+        status: &wgpu::Buffer,
         begin: u32,
         n: u32,
         base: u32,
@@ -182,13 +228,14 @@ impl Gpu {
             &grid.nodes,
             offsets,
             votes,
+            status,
         ];
         self.dispatch(enc, &self.kernels.vote, u64::from(n), &bufs)
     }
 
-    /// Records all of `grid_count` for `n_votes` votes of `n_windows`
-    /// windows: the five phases and the prefix sum of the keep flags. The
-    /// table, keep and window_kept buffers must have been cleared.
+    /// Records `grid_count` (its six phases and two prefix sums) and
+    /// `compact` for `n_votes` votes of `n_windows` windows whose tables
+    /// have `n_slots` slots in all.
     pub(crate) fn encode_grid_count(
         &self,
         enc: &mut wgpu::CommandEncoder,
@@ -196,13 +243,13 @@ impl Gpu {
         b: &CountBuffers<'_>,
         n_votes: u32,
         n_windows: u32,
+        n_slots: u32,
     ) -> Result<()> {
         let cp = self.uniform(&CountParams {
             n_windows,
             n_votes,
             ..grid.params
         });
-        let k = &self.kernels.grid_count;
         let run = |enc: &mut wgpu::CommandEncoder, phase: u32, n: u32| -> Result<()> {
             let d = self.uniform(&Dispatch {
                 n,
@@ -217,22 +264,42 @@ impl Gpu {
                 b.windows,
                 b.table,
                 &grid.thresholds,
-                b.keep,
-                b.compact,
-                b.window_kept,
+                b.cell_start,
+                b.by_cell,
+                b.flags,
             ];
-            self.dispatch(enc, k, u64::from(n), &bufs)
+            self.dispatch(enc, &self.kernels.grid_count, u64::from(n), &bufs)
         };
         if n_votes > 0 {
             run(enc, 0, n_votes)?;
-            run(enc, 1, n_votes)?;
-            run(enc, 2, n_votes)?;
+            run(enc, 1, n_slots)?;
+            self.encode_prefix_sum(enc, b.cell_start, n_slots + 1)?;
+            for phase in 2..=5 {
+                run(enc, phase, n_votes)?;
+            }
         }
-        self.encode_prefix_sum(enc, b.keep, n_votes + 1)?;
-        if n_votes > 0 {
-            run(enc, 3, n_votes)?;
-        }
-        run(enc, 4, n_windows + 1)
+        self.encode_prefix_sum(enc, b.flags, n_votes + 1)?;
+        let compact = |enc: &mut wgpu::CommandEncoder, phase: u32, n: u32| -> Result<()> {
+            let d = self.uniform(&Dispatch {
+                n,
+                begin: 0,
+                base: 0,
+                phase,
+            });
+            let bufs = [
+                &cp,
+                &d,
+                b.votes,
+                b.flags,
+                b.windows,
+                b.cell_start,
+                b.compact,
+                b.window_kept,
+            ];
+            self.dispatch(enc, &self.kernels.compact, u64::from(n), &bufs)
+        };
+        compact(enc, 0, n_votes)?;
+        compact(enc, 1, n_windows + 1)
     }
 
     /// Runs `range_match` on the GPU: the match count of every sample.
@@ -240,10 +307,14 @@ impl Gpu {
         let n = u32::try_from(samples.len()).map_err(|_| Error::Gpu("too many samples".into()))?;
         let samples_buf = self.upload("samples", samples);
         let counts = self.storage("counts", (u64::from(n) + 1) * 4);
+        let status = self.storage("status", u64::from(n) * 4);
         self.run("range_match", |enc| {
-            self.encode_range_match(enc, grid, &samples_buf, &counts, 0, n)?;
-            Ok(())
+            self.encode_range_match(enc, grid, &samples_buf, &counts, &status, 0, n)
         })?;
+        check_status(
+            &self.read(&status, samples.len(), "range_match read-back")?,
+            "range_match",
+        )?;
         self.read(&counts, samples.len(), "range_match read-back")
     }
 
@@ -260,10 +331,24 @@ impl Gpu {
         let samples_buf = self.upload("samples", samples);
         let offsets_buf = self.upload("offsets", offsets);
         let votes = self.storage("votes", u64::from(total) * 20);
+        let status = self.storage("status", u64::from(n) * 4);
         self.run("vote", |enc| {
-            self.encode_vote(enc, grid, &samples_buf, &offsets_buf, &votes, 0, n, base)?;
-            Ok(())
+            self.encode_vote(
+                enc,
+                grid,
+                &samples_buf,
+                &offsets_buf,
+                &votes,
+                &status,
+                0,
+                n,
+                base,
+            )
         })?;
+        check_status(
+            &self.read(&status, samples.len(), "vote read-back")?,
+            "vote",
+        )?;
         self.read(&votes, total as usize, "vote read-back")
     }
 
@@ -280,8 +365,8 @@ impl Gpu {
         }
     }
 
-    /// Runs `grid_count` on the GPU for windows whose votes are
-    /// `votes[window_votes[w]..window_votes[w + 1]]`.
+    /// Runs `grid_count` and `compact` on the GPU for windows whose votes
+    /// are `votes[window_votes[w]..window_votes[w + 1]]`.
     pub fn grid_count(
         &self,
         grid: &VoteGrid,
@@ -297,32 +382,39 @@ impl Gpu {
         }
         let counts: Vec<u32> = window_votes.windows(2).map(|w| w[1] - w[0]).collect();
         let layout = window_layout(&counts);
-        let slots = u64::from(layout.last().copied().unwrap_or(0));
+        let n_slots = layout.last().copied().unwrap_or(0);
         let vg = self.upload_vote_grid(grid);
         let votes_buf = self.upload("votes", votes);
         let windows = self.upload("windows", &layout);
+        let slots = u64::from(n_slots);
+        let nv = u64::from(n_votes);
         let table = self.storage("table", slots * std::mem::size_of::<Slot>() as u64);
-        let keep = self.storage("keep", (u64::from(n_votes) + 1) * 4);
-        let compact = self.storage("compact", u64::from(n_votes) * 20);
+        let cell_start = self.storage("cell start", (slots + 2) * 4);
+        let by_cell = self.storage("by cell", nv * 4);
+        let flags = self.storage("flags", (nv + 1) * 4);
+        let compact = self.storage("compact", nv * 20);
         let window_kept = self.storage("window kept", (u64::from(n_windows) + 2) * 4);
+        let bufs = CountBuffers {
+            votes: &votes_buf,
+            windows: &windows,
+            table: &table,
+            cell_start: &cell_start,
+            by_cell: &by_cell,
+            flags: &flags,
+            compact: &compact,
+            window_kept: &window_kept,
+        };
         self.run("grid_count", |enc| {
-            let bufs = CountBuffers {
-                votes: &votes_buf,
-                windows: &windows,
-                table: &table,
-                keep: &keep,
-                compact: &compact,
-                window_kept: &window_kept,
-            };
-            self.encode_grid_count(enc, &vg, &bufs, n_votes, n_windows)?;
-            Ok(())
+            self.encode_grid_count(enc, &vg, &bufs, n_votes, n_windows, n_slots)
         })?;
         let kept: Vec<u32> =
             self.read(&window_kept, n_windows as usize + 2, "grid_count read-back")?;
         if kept[n_windows as usize + 1] != 0 {
-            return Err(Error::Gpu("grid_count: a hash table overflowed".into()));
+            return Err(Error::Gpu(
+                "grid_count: a hash-table insertion failed".into(),
+            ));
         }
-        let scan: Vec<u32> = self.read(&keep, n_votes as usize + 1, "grid_count read-back")?;
+        let scan: Vec<u32> = self.read(&flags, n_votes as usize + 1, "grid_count read-back")?;
         let total = kept[n_windows as usize];
         Ok(GridCountOutput {
             keep: scan.windows(2).map(|w| w[1] - w[0]).collect(),
@@ -340,5 +432,15 @@ impl Gpu {
             Ok(())
         })?;
         self.read(&buf, data.len(), "prefix_sum read-back")
+    }
+}
+
+/// An error when a stage flagged samples it could not finish.
+fn check_status(status: &[u32], stage: &str) -> Result<()> {
+    match status.iter().filter(|&&s| s != 0).count() {
+        0 => Ok(()),
+        n => Err(Error::Gpu(format!(
+            "{stage}: a loop was cut short for {n} samples"
+        ))),
     }
 }

@@ -113,3 +113,56 @@ fn vote_at(r: &mut ChaCha8Rng, centre: [f32; 3], yaw: f32, eps: f32, yaw_scale: 
         s: psi.sin(),
     }
 }
+
+/// The windows of the oracle scenario of `seed` (a random `T_wa` of up to
+/// 50 m), prepared by the localizer of its map, with the paper's parameters.
+pub fn oracle_windows(seed: u64) -> (maght::Localizer, Vec<maght::PreparedWindow>) {
+    use maght::fixtures::{oracle, random_transform};
+    let scenario = oracle(seed, random_transform(seed, 50.0));
+    let params = maght::Params::default();
+    let recording = maght::recording::Recording::new(
+        &scenario.odometry,
+        &scenario.mag,
+        &nalgebra::UnitQuaternion::identity(),
+        params.lambda,
+        std::path::Path::new("oracle"),
+    )
+    .expect("the oracle recording is valid");
+    let localizer = maght::Localizer::new(&scenario.map, &params).expect("the oracle map is valid");
+    let windows = recording
+        .windows(&params)
+        .iter()
+        .map(|w| localizer.prepare(w))
+        .collect();
+    (localizer, windows)
+}
+
+/// Asserts the GPU results equal the CPU ones: same statuses, vote counts
+/// and cluster sizes; poses within 1e-3 m and 1e-4 rad. Returns how many
+/// poses are bit-identical.
+pub fn assert_same_results(gpu: &[maght::WindowResult], cpu: &[maght::WindowResult]) -> usize {
+    assert_eq!(gpu.len(), cpu.len());
+    let mut identical = 0;
+    for (g, c) in gpu.iter().zip(cpu) {
+        let w = c.window;
+        assert_eq!(g.window, c.window);
+        assert_eq!(g.samples, c.samples, "window {w}: samples");
+        assert_eq!(g.votes, c.votes, "window {w}: votes");
+        assert_eq!(g.cluster_size, c.cluster_size, "window {w}: cluster size");
+        assert_eq!(g.runner_up, c.runner_up, "window {w}: runner-up");
+        assert!(
+            g.t_start.to_bits() == c.t_start.to_bits() && g.t_end.to_bits() == c.t_end.to_bits()
+        );
+        match (g.pose, c.pose) {
+            (None, None) => identical += 1,
+            (Some(a), Some(b)) => {
+                let dt = (a.translation() - b.translation()).norm();
+                let dyaw = maght::transform::angle_diff(a.yaw, b.yaw).abs();
+                assert!(dt <= 1e-3 && dyaw <= 1e-4, "window {w}: {a:?} vs {b:?}");
+                identical += usize::from(a == b);
+            }
+            (a, b) => panic!("window {w}: status differs: gpu {a:?}, cpu {b:?}"),
+        }
+    }
+    identical
+}

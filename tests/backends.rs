@@ -1,0 +1,160 @@
+//! End-to-end parity: the oracle scenarios localized by the CPU path and by
+//! the GPU backend give the same statuses, vote counts and cluster sizes,
+//! and the same poses (within 1e-3 m and 1e-4 rad). The GPU half skips
+//! without an adapter and fails instead with `MAGHT_REQUIRE_GPU=1`.
+
+mod common;
+
+use maght::gpu::{GpuLocalizer, GpuOptions, open_backend};
+use maght::localizer::BatchLocalizer;
+use maght::{Backend, Localizer, PreparedWindow, WindowResult};
+
+/// Localizes the windows with `backend` through the helper the commands use.
+fn case(
+    backend: Backend,
+    localizer: &Localizer,
+    windows: &[PreparedWindow],
+) -> Option<Vec<WindowResult>> {
+    if backend == Backend::Gpu {
+        common::gpu()?;
+    }
+    let opened = open_backend(backend, localizer).expect("the backend opens");
+    Some(
+        opened
+            .localizer
+            .locate_batch(windows)
+            .expect("the batch runs"),
+    )
+}
+
+#[test]
+fn oracle_scenarios_agree_across_backends() {
+    for seed in [1, 2, 3] {
+        let (localizer, windows) = common::oracle_windows(seed);
+        let cpu = case(Backend::Cpu, &localizer, &windows).expect("cpu always runs");
+        // The scenario must exercise the pipeline: found windows and clusters.
+        let found = cpu.iter().filter(|r| r.pose.is_some()).count();
+        assert!(
+            found * 2 > cpu.len(),
+            "seed {seed}: only {found} of {} found",
+            cpu.len()
+        );
+        // auto: the GPU on a hardware adapter, the CPU otherwise; same results.
+        let auto = case(Backend::Auto, &localizer, &windows).expect("auto always runs");
+        common::assert_same_results(&auto, &cpu);
+        let Some(gpu) = case(Backend::Gpu, &localizer, &windows) else {
+            return;
+        };
+        let identical = common::assert_same_results(&gpu, &cpu);
+        eprintln!(
+            "seed {seed}: {found} of {} found; {identical} poses bit-identical",
+            cpu.len()
+        );
+    }
+}
+
+#[test]
+fn gpu_backend_reports_stage_times() {
+    let Some(gpu) = common::gpu() else { return };
+    let (localizer, windows) = common::oracle_windows(4);
+    let backend = GpuLocalizer::with_gpu(&localizer, gpu, GpuOptions::default()).unwrap();
+    let (results, times) = backend.locate_batch_timed(&windows).unwrap();
+    common::assert_same_results(&results, &localizer.locate_batch(&windows));
+    assert_eq!(times.windows, windows.len());
+    assert_eq!(times.cpu_path_windows, 0);
+    assert_eq!(
+        times.votes,
+        results.iter().map(|r| r.votes as u64).sum::<u64>()
+    );
+    assert!(times.candidates > 0 && times.candidates < times.votes);
+    assert!(times.total_s > 0.0 && times.windows_per_s > 0.0);
+    let json = serde_json::to_value(&times).unwrap();
+    for key in [
+        "upload_s",
+        "match_s",
+        "vote_s",
+        "count_s",
+        "readback_s",
+        "refine_s",
+        "windows_per_s",
+    ] {
+        assert!(json[key].as_f64().is_some_and(|v| v >= 0.0), "{key}");
+    }
+    assert!(backend.describe().starts_with("gpu ("));
+}
+
+/// The oracle scenario of seed 7 written as the three input files.
+fn write_scenario(dir: &std::path::Path) -> [std::path::PathBuf; 3] {
+    use maght::fixtures::{oracle, random_transform};
+    let scenario = oracle(7, random_transform(7, 50.0));
+    let files = [
+        dir.join("map.csv"),
+        dir.join("odometry.tum"),
+        dir.join("mag.csv"),
+    ];
+    maght::io::map_csv::write_map(&files[0], &scenario.map).unwrap();
+    maght::io::tum::write_tum(&files[1], &scenario.odometry.poses).unwrap();
+    maght::io::mag_csv::write_mag(&files[2], &scenario.mag).unwrap();
+    files
+}
+
+/// Runs `maght locate --backend <backend>` with extra environment variables.
+fn locate(
+    files: &[std::path::PathBuf; 3],
+    out: &std::path::Path,
+    backend: &str,
+    env: &[(&str, &str)],
+) -> std::process::Output {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_maght"));
+    cmd.arg("locate");
+    for (flag, path) in ["--map", "--odometry", "--mag"].iter().zip(files) {
+        cmd.arg(flag).arg(path);
+    }
+    cmd.arg("--out").arg(out).args(["--backend", backend]);
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    cmd.output().expect("the maght binary runs")
+}
+
+#[test]
+fn cli_backend_selection() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = write_scenario(dir.path());
+    let read = |name: &str| maght::io::results::read_results(&dir.path().join(name)).unwrap();
+    let cpu = locate(&files, &dir.path().join("cpu.csv"), "cpu", &[]);
+    assert!(
+        cpu.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cpu.stderr)
+    );
+    // No adapter (no Metal on this platform): gpu fails with exit code 1,
+    // auto falls back to the CPU and says so.
+    let no_gpu = [("WGPU_BACKEND", "metal")];
+    if cfg!(not(target_os = "macos")) {
+        let gpu = locate(&files, &dir.path().join("none.csv"), "gpu", &no_gpu);
+        let stderr = String::from_utf8_lossy(&gpu.stderr);
+        assert_eq!(gpu.status.code(), Some(1), "{stderr}");
+        assert!(stderr.contains("gpu: no GPU adapter"), "{stderr}");
+        let auto = locate(&files, &dir.path().join("auto.csv"), "auto", &no_gpu);
+        let stderr = String::from_utf8_lossy(&auto.stderr);
+        assert!(auto.status.success(), "{stderr}");
+        assert!(stderr.contains("using the CPU backend"), "{stderr}");
+        assert_eq!(read("auto.csv"), read("cpu.csv"));
+    }
+    if common::gpu().is_some() {
+        let gpu = locate(&files, &dir.path().join("gpu.csv"), "gpu", &[]);
+        let stderr = String::from_utf8_lossy(&gpu.stderr);
+        assert!(gpu.status.success(), "{stderr}");
+        assert!(stderr.contains("backend: gpu ("), "{stderr}");
+        let (g, c) = (read("gpu.csv"), read("cpu.csv"));
+        assert_eq!(g.len(), c.len());
+        for (g, c) in g.iter().zip(&c) {
+            assert_eq!(g.pose.is_some(), c.pose.is_some(), "window {}", c.window);
+            if let (Some(a), Some(b)) = (g.pose, c.pose) {
+                assert!((a.translation() - b.translation()).norm() <= 1e-3);
+                assert!(maght::transform::angle_diff(a.yaw, b.yaw).abs() <= 1e-4);
+            }
+        }
+    }
+}
