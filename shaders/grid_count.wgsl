@@ -12,16 +12,20 @@
 // The host turns cell_start into its exclusive prefix sum (prefix_sum), then
 // phase 2 (per vote): write the vote's index into its slot's range of
 //                     `by_cell` (in any order: only sets are used below).
-// phase 3 (per vote): CORE when at least min_pts votes of the neighbour
-//                     cells pass the conservative ε test `near` (an upper
-//                     bound of the vote's ε-neighbourhood), or when that
-//                     cannot be decided within `budget` candidates.
-// phase 4 (per vote): KEEP when CORE, or near a CORE vote, or undecided.
-// phase 5 (per vote): flags[v] = 1 when KEEP, else 0 (for the compaction).
+// phase 3 (per vote): CORE | KEEP when at least min_pts votes of the
+//                     neighbour cells pass the neighbour test `near` (which
+//                     accepts at least the vote's DBSCAN neighbours), or
+//                     when that cannot be decided within `budget` candidates.
+// phase 4 (per CORE vote): KEEP every vote of the neighbour cells that is
+//                     `near`; when the neighbour cells hold more than
+//                     `budget` votes, mark them all KEEP_ALL instead.
+// phase 5 (per vote): flags[v] = 1 when KEEP or in a KEEP_ALL cell, else 0
+//                     (for the compaction).
 //
-// An insertion that fails (a broken invariant, or a loop cut short by the
-// implementation) sets cell_start[n_slots + 1]; the host then localizes the
-// whole run on the CPU path.
+// A failure that would lose a vote (an insertion that fails, a neighbour
+// cell that cannot be found in phase 4 — a broken invariant or a loop cut
+// short by the implementation) sets cell_start[n_slots + 1]; the host then
+// localizes the whole run on the CPU path.
 
 @group(0) @binding(0) var<uniform> cp: CountParams;
 @group(0) @binding(1) var<uniform> d: Dispatch;
@@ -45,6 +49,8 @@ const UNSURE: u32 = 0xfffffffeu;
 const EMPTY: u32 = 0u;
 const CORE: u32 = 2u;
 const KEEP: u32 = 4u;
+// Bit of Slot.count (a cell size after phase 2) marking a KEEP_ALL cell.
+const KEEP_ALL: u32 = 0x80000000u;
 const MAX_PROBES: u32 = 64u;
 
 fn coord(x: f32) -> i32 {
@@ -171,20 +177,22 @@ fn find_window(v: u32) -> u32 {
     return lo;
 }
 
-// The conservative ε test (gpu::grid_count::near): true whenever DBSCAN's
-// f64 distance is at most ε, by a margin that covers f32 rounding. The
-// products go through `opaque` so that every implementation rounds them
-// alike (no FMA), which keeps the GPU and the mirror bit-identical.
+// The neighbour test (gpu::grid_count::VoteGrid::near): cluster::dist2 of
+// the votes' embeddings (x, y, z, r·c, r·s), the same f32 operations in the
+// same order, against a threshold a few ulps above DBSCAN's. The products go
+// through `opaque` so that no implementation fuses them into FMAs, which
+// keeps the GPU and the mirror bit-identical.
 fn near(a: Vote, b: Vote) -> bool {
     let z = cp.zero;
-    let dx = a.x - b.x;
-    let dy = a.y - b.y;
-    let dz = a.z - b.z;
-    let dc = a.c - b.c;
-    let ds = a.s - b.s;
-    let yaw = opaque(dc * dc, z) + opaque(ds * ds, z);
-    let d2 = opaque(dx * dx, z) + opaque(dy * dy, z) + opaque(dz * dz, z) + opaque(cp.r2 * yaw, z);
-    return d2 <= cp.t2;
+    let r = cp.yaw_scale;
+    let d0 = a.x - b.x;
+    let d1 = a.y - b.y;
+    let d2 = a.z - b.z;
+    let d3 = opaque(r * a.c, z) - opaque(r * b.c, z);
+    let d4 = opaque(r * a.s, z) - opaque(r * b.s, z);
+    let e = ((opaque(d0 * d0, z) + opaque(d1 * d1, z)) + opaque(d2 * d2, z))
+        + (opaque(d3 * d3, z) + opaque(d4 * d4, z));
+    return e <= cp.t2;
 }
 
 fn fail() {
@@ -214,11 +222,6 @@ fn main(
     let n_votes = min(cp.n_votes, arrayLength(&flags) - 1u);
     let v = idx;
     if v >= n_votes || v >= arrayLength(&votes) {
-        return;
-    }
-    if d.phase == 5u {
-        let f = atomicLoad(&flags[v]);
-        atomicStore(&flags[v], select(0u, 1u, (f & KEEP) != 0u));
         return;
     }
     let w = find_window(v);
@@ -269,56 +272,93 @@ fn main(
         }
         return;
     }
-    if d.phase == 4u && (atomicLoad(&flags[v]) & CORE) != 0u {
-        // Already CORE | KEEP.
+    if d.phase == 5u {
+        let own = lookup(toff, size, key);
+        let all = own < UNSURE && (atomicLoad(&table[own].count) & KEEP_ALL) != 0u;
+        let f = atomicLoad(&flags[v]);
+        atomicStore(&flags[v], select(0u, 1u, (f & KEEP) != 0u || all));
         return;
     }
-    // Phases 3 and 4: scan the neighbour cells' votes. The outcome does not
-    // depend on the order of the votes inside a cell: a scan stops early
-    // only on success, and gives up (conservatively) exactly when the
-    // neighbour cells hold more than `budget` votes in all.
-    let want = select(1u, cp.min_pts, d.phase == 3u);
-    var found = 0u;
-    var examined = 0u;
+    // phase 4: only CORE votes push (most votes stop here).
+    if d.phase == 4u && (atomicLoad(&flags[v]) & CORE) == 0u {
+        return;
+    }
+    // The neighbour cells' slots (NONE when absent) and their total size.
+    var slots: array<u32, 81>;
+    var total = 0u;
     var unsure = false;
-    for (var t = 0u; t < 81u && found < want && !unsure; t++) {
+    for (var t = 0u; t < 81u; t++) {
+        slots[t] = NONE;
         if !offset_used(t) {
             continue;
         }
         let slot = lookup(toff, size, cell_key(neighbour(cell, t)));
         if slot == UNSURE {
             unsure = true;
-            break;
-        }
-        if slot == NONE {
-            continue;
-        }
-        let a = cell_start[slot];
-        let b = min(cell_start[slot + 1u], arrayLength(&by_cell));
-        if examined + (b - min(a, b)) > cp.budget {
-            unsure = true;
-            break;
-        }
-        examined += b - min(a, b);
-        var visited = 0u;
-        for (var p = a; p < b && found < want; p++) {
-            visited++;
-            let u = by_cell[p];
-            let other = votes[min(u, arrayLength(&votes) - 1u)];
-            if d.phase == 3u {
-                if near(me, other) {
-                    found++;
-                }
-            } else if (atomicLoad(&flags[u]) & CORE) != 0u && near(me, other) {
-                found++;
-            }
-        }
-        // A loop cut short by the implementation is undecided, not a miss.
-        if found < want && visited != b - min(a, b) {
-            unsure = true;
+        } else if slot != NONE && slot + 1u < arrayLength(&cell_start) {
+            slots[t] = slot;
+            total += cell_start[slot + 1u] - cell_start[slot];
         }
     }
-    if found >= want || unsure {
-        atomicOr(&flags[v], select(KEEP, CORE | KEEP, d.phase == 3u));
+    if d.phase == 3u {
+        // Not enough votes around to be core: decided without a scan.
+        if !unsure && total < cp.min_pts {
+            return;
+        }
+        var found = 0u;
+        var visited = 0u;
+        // Undecided (conservatively CORE) beyond the budget. The scan stops
+        // early only on success, so the outcome does not depend on the order
+        // of the votes inside a cell.
+        if !unsure && total <= cp.budget {
+            for (var t = 0u; t < 81u && found < cp.min_pts; t++) {
+                let slot = slots[t];
+                if slot == NONE {
+                    continue;
+                }
+                let b = min(cell_start[slot + 1u], arrayLength(&by_cell));
+                for (var p = cell_start[slot]; p < b && found < cp.min_pts; p++) {
+                    visited++;
+                    if near(me, votes[min(by_cell[p], arrayLength(&votes) - 1u)]) {
+                        found++;
+                    }
+                }
+            }
+        }
+        // A scan cut short by the implementation is undecided, not a miss.
+        if found >= cp.min_pts || unsure || total > cp.budget || visited != total {
+            atomicOr(&flags[v], CORE | KEEP);
+        }
+        return;
+    }
+    // phase 4
+    if unsure {
+        // A neighbour cell could not be found: its votes cannot be marked.
+        fail();
+        return;
+    }
+    var visited = 0u;
+    if total <= cp.budget {
+        for (var t = 0u; t < 81u; t++) {
+            let slot = slots[t];
+            if slot == NONE {
+                continue;
+            }
+            let b = min(cell_start[slot + 1u], arrayLength(&by_cell));
+            for (var p = cell_start[slot]; p < b; p++) {
+                visited++;
+                let u = min(by_cell[p], arrayLength(&votes) - 1u);
+                if near(me, votes[u]) {
+                    atomicOr(&flags[u], KEEP);
+                }
+            }
+        }
+    }
+    if total > cp.budget || visited != total {
+        for (var t = 0u; t < 81u; t++) {
+            if slots[t] != NONE {
+                atomicOr(&table[slots[t]].count, KEEP_ALL);
+            }
+        }
     }
 }

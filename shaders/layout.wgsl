@@ -74,9 +74,9 @@ struct CountParams {
     k_sub: u32,
     inv_cell: f32,
     n_votes: u32,
-    // r² (m² per rad², as f32) and the squared radius of the conservative
-    // neighbour test (see gpu::grid_count).
-    r2: f32,
+    // r (m per rad, as f32: the yaw scale of vote::embed) and the squared
+    // radius of the neighbour test (see gpu::grid_count).
+    yaw_scale: f32,
     t2: f32,
     // Most candidate neighbours one vote may examine in one phase.
     budget: u32,

@@ -85,3 +85,75 @@ fn odd_windows_are_routed_and_never_dropped() {
     // An empty batch.
     assert!(backend.locate_batch_timed(&[]).unwrap().0.is_empty());
 }
+
+/// A map of 70 000 nodes whose features crowd the 3×3 feature cells around
+/// one point: a sample there has 70 000 candidates. Implementations that
+/// cap loops (llvmpipe stops each invocation after 65 535 iterations) must
+/// notice and hand the window to the CPU path; others run it on the GPU.
+/// Either way the results equal the CPU path's.
+#[test]
+fn crowded_feature_cells_stay_exact() {
+    use maght::{Localizer, MagneticMap, Params, PreparedWindow};
+    use nalgebra::Vector3;
+    use rand::{RngExt, SeedableRng};
+    let Some(gpu) = common::gpu() else { return };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+    let n = 70_000;
+    let positions: Vec<Vector3<f64>> = (0..n)
+        .map(|i| Vector3::new((i % 300) as f64 * 0.5, (i / 300) as f64 * 0.5, 1.0))
+        .collect();
+    let fields: Vec<Vector3<f64>> = (0..n)
+        .map(|_| {
+            let (fxy, fz, th) = (
+                rng.random_range(14.5..23.4),
+                rng.random_range(-44.4..-35.5),
+                rng.random_range(-3.1..3.1f64),
+            );
+            Vector3::new(fxy * th.cos(), fxy * th.sin(), fz)
+        })
+        .collect();
+    let params = Params {
+        refine: false,
+        ..Params::default()
+    };
+    let localizer = Localizer::new(&MagneticMap::new(positions, fields), &params).unwrap();
+    let sample = |k: usize| {
+        let th = 0.3 * k as f32;
+        maght::layout::Sample {
+            px: k as f32,
+            py: 0.5,
+            pz: 0.0,
+            hx: th.cos(),
+            hy: th.sin(),
+            fxy: 19.0,
+            fz: -40.0,
+            delta: 2.5,
+        }
+    };
+    let windows: Vec<PreparedWindow> = (0..2)
+        .map(|w| PreparedWindow {
+            index: w,
+            t_start: w as f64,
+            t_end: w as f64 + 1.0,
+            origin: Vector3::zeros(),
+            samples: (0..3).map(|k| sample(k + w)).collect(),
+        })
+        .collect();
+    let cpu = localizer.locate_batch(&windows);
+    assert!(
+        cpu.iter().all(|r| r.votes > 10_000),
+        "the windows should cast many votes"
+    );
+    let backend = GpuLocalizer::with_gpu(&localizer, gpu.clone(), GpuOptions::default()).unwrap();
+    let (results, times) = backend.locate_batch_timed(&windows).unwrap();
+    common::assert_same_results(&results, &cpu);
+    let capped = gpu.adapter_info().name.contains("llvmpipe");
+    eprintln!(
+        "{} windows on the CPU path ({})",
+        times.cpu_path_windows,
+        gpu.describe()
+    );
+    if capped {
+        assert_eq!(times.cpu_path_windows, windows.len(), "{times:?}");
+    }
+}

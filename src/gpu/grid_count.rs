@@ -8,19 +8,24 @@
 //!
 //! # The vote grid
 //!
-//! DBSCAN ([`cluster::dbscan`](crate::cluster::dbscan)) works in R⁵ on
-//! `(x, y, z, r·c, r·s)` with radius ε, in f64. Each vote falls in a 4-D cell:
+//! DBSCAN ([`cluster::dbscan`](crate::cluster::dbscan)) calls two votes
+//! neighbours when [`dist2`](crate::cluster::dist2) of their f32 images
+//! `(x, y, z, fl(r·c), fl(r·s))` is at most [`eps2`](crate::cluster::eps2)`(ε)`.
+//! Neighbours therefore differ by at most `ε·(1 + 3·10⁻⁷)` in x, y and z,
+//! and their `(c, s)` by a chord of at most `(ε/r)·(1 + 10⁻⁶) + 4·2⁻²⁴`
+//! (the rounding of `fl(r·c)` adds at most `2·r·2⁻²⁴` per coordinate). Each
+//! vote falls in a 4-D cell:
 //!
 //! - `x`, `y`, `z` in cells of side `h = (ε + 4·B·2⁻²⁴)·(1 + 10⁻⁶)`, where
 //!   `B` bounds `|x|, |y|, |z|` over the batch: the cell coordinate is
 //!   `floor(fl(x · fl(1/h)))`, whose rounding moves it by at most
-//!   `|x|/h · 2⁻²³`, so two coordinates within ε (plus f64 rounding) get
-//!   cells equal or adjacent;
-//! - the direction of `(c, s)` in one of `n_bins` equal angular bins. Two
-//!   votes within ε have `|(c, s)₁ − (c, s)₂| ≤ ε/r`, and since every
+//!   `|x|/h · 2⁻²³`, so the coordinates of two neighbours get cells equal or
+//!   adjacent;
+//! - the direction of `(c, s)` in one of `n_bins` equal angular bins. For
+//!   two neighbours with chord d, since every
 //!   `|(c, s)| ≥ ρ = 1 − 3·10⁻⁵` (the host checks that headings are unit to
 //!   10⁻⁵, which with f32 rounding gives this bound), the angle between them
-//!   is at most `θ = 2·asin(ε/(2rρ))`: the chord between two vectors of norm
+//!   is at most `θ = 2·asin(d/(2ρ))`: the chord between two vectors of norm
 //!   at least ρ at angle φ is at least `2ρ·sin(φ/2)`. Bins at least
 //!   `θ·(1 + 10⁻⁴) + 10⁻⁶` wide therefore put such votes in the same or
 //!   cyclically adjacent bins. There are `8·k_sub` bins, `k_sub` per octant;
@@ -43,21 +48,27 @@
 //!
 //! # The filter
 //!
-//! [`near`] is a conservative ε test in f32: true whenever the f64 DBSCAN
-//! distance is at most ε (each f32 term is within `9·2⁻²⁴` of the exact one,
-//! and the threshold is `ε²·(1 + 10⁻⁵)`). For each vote v:
+//! [`near`] is DBSCAN's own neighbour test — the same f32 operations in the
+//! same order, products kept apart from sums on the GPU so that no FMA
+//! changes a rounding — against a threshold a few ulps above `eps2(ε)`, so
+//! that it accepts every pair of neighbours even on a GPU whose rounding
+//! differed slightly. For each vote v:
 //!
 //! - **CORE** when at least `min_pts` votes of its neighbourhood pass
 //!   `near(v, ·)` — an upper bound of `|N(v)|` —, or when its neighbourhood
-//!   holds more than `budget` votes (undecided: taken as CORE);
-//! - **KEEP** when CORE, or when a CORE vote of its neighbourhood passes
-//!   `near`, or when its neighbourhood holds more than `budget` votes.
+//!   holds more than `budget` votes (undecided: taken as CORE); a
+//!   neighbourhood of fewer than `min_pts` votes decides "not CORE" at once;
+//! - **KEEP** when CORE, or when a CORE vote u has `near(u, v)`: each CORE
+//!   vote marks its neighbours (only the few CORE votes do any work), or,
+//!   when its neighbourhood holds more than `budget` votes, marks all its
+//!   neighbour cells KEEP_ALL, which keeps every vote in them.
 //!
-//! Scans stop early only on success, so the flags do not depend on the order
-//! of the votes inside a cell: GPU and mirror agree exactly. The budget (and
-//! a loop cut short by the implementation, as llvmpipe does after 65535
-//! iterations) only ever keeps more votes. Kept votes are compacted in their
-//! original order and read back.
+//! Scans stop early only on success and budgets depend on cell sizes only,
+//! so the flags do not depend on the order of the votes inside a cell: GPU
+//! and mirror agree exactly. The budget (and a loop cut short by the
+//! implementation, as llvmpipe does after 65535 iterations) only ever keeps
+//! more votes. Kept votes are compacted in their original order and read
+//! back.
 //!
 //! A cell-level filter alone (keep the votes near a cell whose
 //! neighbourhood holds `min_pts` votes) is exact too, but on a building-sized
@@ -67,10 +78,11 @@
 //!
 //! # Why DBSCAN on the kept votes W gives the clusters of all votes V
 //!
-//! Write `N_V(v)` for the votes of V within ε of v (v included). Since the
-//! ε-ball of v lies in its neighbourhood and `near` accepts it, a core vote
-//! of V (`|N_V(v)| ≥ min_pts`) is CORE; every `u ∈ N_V(v)` then has the CORE
-//! vote v in its neighbourhood with `near(u, v)`, so it is KEEP. Hence
+//! Write `N_V(v)` for the DBSCAN neighbours of v in V (v included). They lie
+//! in v's neighbourhood and `near` accepts them, so a core vote of V
+//! (`|N_V(v)| ≥ min_pts`) is CORE; v then marks every `u ∈ N_V(v)` KEEP
+//! (`near(v, u)` holds), or marks all its neighbour cells, which hold
+//! `N_V(v)`, KEEP_ALL. Hence
 //! `core(V) ∪ N_V(core(V)) ⊆ W ⊆ V`, and for any such W:
 //! 1. a core vote v of V has `N_V(v) ⊆ W`, so `N_W(v) = N_V(v)`: core in W;
 //!    conversely `N_W(v) ⊆ N_V(v)`, so a core vote of W is core in V. The
@@ -94,6 +106,7 @@
 
 use super::layout::{CountParams, EMPTY};
 use crate::layout::Vote;
+use crate::vote::embed;
 use rustc_hash::FxHashMap;
 use std::f64::consts::FRAC_PI_4;
 
@@ -131,8 +144,8 @@ impl VoteGrid {
             1e15
         };
         let cell = (eps + 4.0 * bound * 2f64.powi(-24)) * (1.0 + 1e-6);
-        // The chord between two votes within ε is at most ε/r.
-        let chord = eps / yaw_scale * (1.0 + 1e-9);
+        // The largest chord between the (c, s) of two neighbours.
+        let chord = eps / yaw_scale * (1.0 + 1e-6) + 4.0 * 2f64.powi(-24);
         let half = chord / (2.0 * MIN_YAW_NORM);
         let k_sub = if half.is_finite() && half < 1.0 {
             let width = 2.0 * half.asin() * (1.0 + 1e-4) + 1e-6;
@@ -157,16 +170,15 @@ impl VoteGrid {
                 .map(|k| (f64::from(k) * w).tan() as f32)
                 .collect()
         };
-        // The f32 neighbour test needs ε² and r² in f32's normal range;
-        // outside it, everything in the neighbourhood counts as near (still
-        // exact, only less selective).
-        let (r2, t2) = if (1e-15..=1e15).contains(&eps) && (1e-15..=1e15).contains(&yaw_scale) {
-            (
-                (yaw_scale * yaw_scale) as f32,
-                (eps * eps * (1.0 + 1e-5)) as f32,
-            )
+        // DBSCAN's threshold, raised by a few ulps (see the module
+        // documentation). Where it is not a normal f32 (a GPU may flush
+        // subnormals to zero), everything in the neighbourhood counts as
+        // near: still exact, only less selective.
+        let eps2 = crate::cluster::eps2(eps);
+        let t2 = if eps2.is_normal() && eps2 < 1e30 {
+            eps2 * (1.0 + 1e-6)
         } else {
-            (0.0, f32::INFINITY)
+            f32::INFINITY
         };
         VoteGrid {
             params: CountParams {
@@ -176,7 +188,7 @@ impl VoteGrid {
                 k_sub,
                 inv_cell: (1.0 / cell) as f32,
                 n_votes: 0,
-                r2,
+                yaw_scale: yaw_scale as f32,
                 t2,
                 budget: DEFAULT_BUDGET,
                 zero: 0,
@@ -265,19 +277,17 @@ impl VoteGrid {
         ])
     }
 
-    /// The conservative ε test (`near` in the shader; see the module
-    /// documentation), with the same f32 operations in the same order.
+    /// The neighbour test (`near` in the shader; see the module
+    /// documentation): [`dist2`](crate::cluster::dist2) of the votes'
+    /// [`embed`](crate::vote::embed)dings against the raised threshold.
     #[inline]
     pub fn near(&self, a: &Vote, b: &Vote) -> bool {
-        let (dx, dy, dz) = (a.x - b.x, a.y - b.y, a.z - b.z);
-        let (dc, ds) = (a.c - b.c, a.s - b.s);
-        let yaw = dc * dc + ds * ds;
-        let d2 = dx * dx + dy * dy + dz * dz + self.params.r2 * yaw;
-        d2 <= self.params.t2
+        let r = self.params.yaw_scale;
+        crate::cluster::dist2(&embed(a, r), &embed(b, r)) <= self.params.t2
     }
 }
 
-/// The conservative ε test of `grid` (see [`VoteGrid::near`]).
+/// The neighbour test of `grid` (see [`VoteGrid::near`]).
 pub fn near(grid: &VoteGrid, a: &Vote, b: &Vote) -> bool {
     grid.near(a, b)
 }
@@ -365,43 +375,62 @@ pub fn grid_count(grid: &VoteGrid, votes: &[Vote], window_votes: &[u32]) -> Vec<
                 .or_default()
                 .push(range.start + k);
         }
-        for phase in [CORE, KEEP] {
-            let want = if phase == CORE { p.min_pts } else { 1 };
-            for (k, &c) in cells.iter().enumerate() {
-                let v = range.start + k;
-                if phase == KEEP && flags[v] & CORE != 0 {
-                    flags[v] |= KEEP;
-                    continue;
-                }
-                let (mut found, mut examined, mut unsure) = (0u32, 0u32, false);
-                for t in 0..81 {
-                    if found >= want {
-                        break;
+        // The neighbour cells of each vote (as keys present in the window)
+        // and the number of votes they hold.
+        let around: Vec<(Vec<u32>, usize)> = cells
+            .iter()
+            .map(|&c| {
+                let keys: Vec<u32> = (0..81)
+                    .filter_map(|t| grid.neighbour(c, t))
+                    .map(cell_key)
+                    .filter(|k| members.contains_key(k))
+                    .collect();
+                let total = keys.iter().map(|k| members[k].len()).sum();
+                (keys, total)
+            })
+            .collect();
+        let budget = p.budget as usize;
+        // phase 3: CORE.
+        for (k, (keys, total)) in around.iter().enumerate() {
+            let v = range.start + k;
+            if *total < p.min_pts as usize {
+                continue;
+            }
+            let core = *total > budget
+                || keys
+                    .iter()
+                    .flat_map(|key| &members[key])
+                    .filter(|&&u| grid.near(&votes[v], &votes[u]))
+                    .take(p.min_pts as usize)
+                    .count()
+                    >= p.min_pts as usize;
+            if core {
+                flags[v] |= CORE | KEEP;
+            }
+        }
+        // phase 4: CORE votes keep their neighbours.
+        let mut keep_all: rustc_hash::FxHashSet<u32> = Default::default();
+        for (k, (keys, total)) in around.iter().enumerate() {
+            let v = range.start + k;
+            if flags[v] & CORE == 0 {
+                continue;
+            }
+            if *total > budget {
+                keep_all.extend(keys);
+                continue;
+            }
+            for key in keys {
+                for &u in &members[key] {
+                    if grid.near(&votes[v], &votes[u]) {
+                        flags[u] |= KEEP;
                     }
-                    let Some(n) = grid.neighbour(c, t) else {
-                        continue;
-                    };
-                    let Some(list) = members.get(&cell_key(n)) else {
-                        continue;
-                    };
-                    if examined as usize + list.len() > p.budget as usize {
-                        unsure = true;
-                        break;
-                    }
-                    examined += list.len() as u32;
-                    for &u in list {
-                        if found >= want {
-                            break;
-                        }
-                        let core_ok = phase == CORE || flags[u] & CORE != 0;
-                        if core_ok && grid.near(&votes[v], &votes[u]) {
-                            found += 1;
-                        }
-                    }
                 }
-                if found >= want || unsure {
-                    flags[v] |= if phase == CORE { CORE | KEEP } else { KEEP };
-                }
+            }
+        }
+        // phase 5.
+        for (k, &c) in cells.iter().enumerate() {
+            if keep_all.contains(&cell_key(c)) {
+                flags[range.start + k] |= KEEP;
             }
         }
     }

@@ -64,9 +64,9 @@ pub struct CountParams {
     pub inv_cell: f32,
     /// Number of votes in the dispatch.
     pub n_votes: u32,
-    /// `r²` as f32, the weight of the yaw terms in the neighbour test.
-    pub r2: f32,
-    /// Squared radius of the conservative neighbour test (`ε²·(1 + 10⁻⁵)`).
+    /// `r` as f32, the yaw scale of the embedding ([`crate::vote::embed`]).
+    pub yaw_scale: f32,
+    /// Squared radius of the neighbour test: `eps2(ε)` raised by a few ulps.
     pub t2: f32,
     /// Most candidate neighbours a vote examines per phase before it is
     /// kept undecided (conservatively).
