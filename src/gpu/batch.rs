@@ -437,6 +437,10 @@ impl<'a> GpuLocalizer<'a> {
         times.readback_s += t.elapsed().as_secs_f64();
 
         // Split into runs of consecutive windows that fit one vote chunk.
+        // The offsets come from the GPU: check them before trusting them.
+        if offsets.windows(2).any(|w| w[1] < w[0]) {
+            return Err(Error::Gpu("range_match: the match offsets decrease".into()));
+        }
         let n_votes: Vec<u32> = (0..chunk.len())
             .map(|k| offsets[first[k + 1] as usize] - offsets[first[k] as usize])
             .collect();
@@ -654,7 +658,8 @@ fn caps(gpu: &Gpu, options: &GpuOptions, n_grid: usize) -> Caps {
         .min(binding / VOTE_BYTES)
         .min(binding / (4 * SLOT_BYTES))
         .min(binding / 4 - 1)
-        .min(u64::from(i32::MAX as u32))
+        // Keeps table sizes (a power of two ≥ 2n per window) far from u32 overflow.
+        .min(1 << 28)
         .max(1);
     let windows = (options.max_windows_per_chunk.unwrap_or(DEFAULT_SAMPLES) as u64)
         .min(binding / 8 - 2)

@@ -320,9 +320,9 @@ impl Gpu {
 
     /// Runs `vote` on the GPU; `offsets` as for [`super::vote::vote`].
     pub fn vote(&self, grid: &GpuGrid, samples: &[Sample], offsets: &[u32]) -> Result<Vec<Vote>> {
-        if offsets.len() != samples.len() + 1 {
+        if offsets.len() != samples.len() + 1 || offsets.windows(2).any(|w| w[1] < w[0]) {
             return Err(Error::Gpu(
-                "vote: offsets must have one entry more than samples".into(),
+                "vote: offsets must be non-decreasing, one entry more than samples".into(),
             ));
         }
         let n = samples.len() as u32;
@@ -375,9 +375,12 @@ impl Gpu {
     ) -> Result<GridCountOutput> {
         let n_windows = window_votes.len().saturating_sub(1) as u32;
         let n_votes = votes.len() as u32;
-        if window_votes.last().copied().unwrap_or(0) != n_votes {
+        if window_votes.last().copied().unwrap_or(0) != n_votes
+            || window_votes.first().is_some_and(|&v| v != 0)
+            || window_votes.windows(2).any(|w| w[1] < w[0])
+        {
             return Err(Error::Gpu(
-                "grid_count: window offsets do not cover the votes".into(),
+                "grid_count: window offsets must rise from 0 to the number of votes".into(),
             ));
         }
         let counts: Vec<u32> = window_votes.windows(2).map(|w| w[1] - w[0]).collect();
