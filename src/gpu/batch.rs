@@ -658,9 +658,9 @@ fn caps(gpu: &Gpu, options: &GpuOptions, n_grid: usize) -> Caps {
         .min(binding / VOTE_BYTES)
         .min(binding / (4 * SLOT_BYTES))
         .min(binding / 4 - 1)
-        // Keeps table sizes (a power of two ≥ 2n per window) far from u32 overflow.
-        .min(1 << 28)
-        .max(1);
+        // 2^28 keeps table sizes (a power of two ≥ 2n per window) far from
+        // u32 overflow.
+        .clamp(1, 1 << 28);
     let windows = (options.max_windows_per_chunk.unwrap_or(DEFAULT_SAMPLES) as u64)
         .min(binding / 8 - 2)
         .max(1);
