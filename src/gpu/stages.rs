@@ -1,0 +1,449 @@
+//! Recording each stage into a command encoder, and one-shot runners that
+//! upload inputs, run one stage and read its output back — the runners are
+//! what the parity tests compare with the CPU mirrors, and they record the
+//! stages with the same functions as the batch driver.
+
+use super::context::Gpu;
+use super::feature_grid::{FeatureGrid, GridPlan, feature_grid};
+use super::grid_count::{GridCountOutput, VoteGrid, window_layout};
+use super::layout::{CountParams, Dispatch, GridParams, Slot};
+use crate::error::{Error, Result};
+use crate::layout::{MapNode, Sample, Vote};
+
+/// The feature grid and the map nodes, resident on the GPU.
+pub struct GpuGrid {
+    /// The grid geometry.
+    pub params: GridParams,
+    pub(crate) params_buf: wgpu::Buffer,
+    pub(crate) start: wgpu::Buffer,
+    pub(crate) sorted: wgpu::Buffer,
+    pub(crate) feat: wgpu::Buffer,
+    pub(crate) nodes: wgpu::Buffer,
+    n_cells: u32,
+}
+
+/// The vote grid's uniform block and yaw thresholds, resident on the GPU.
+pub(crate) struct GpuVoteGrid {
+    pub(crate) params: CountParams,
+    pub(crate) thresholds: wgpu::Buffer,
+}
+
+/// The buffers `grid_count` and `compact` work on for one run of windows.
+/// The table, cell_start and flags buffers must start cleared.
+pub(crate) struct CountBuffers<'a> {
+    pub(crate) votes: &'a wgpu::Buffer,
+    /// [`window_layout`] of the run.
+    pub(crate) windows: &'a wgpu::Buffer,
+    /// The hash tables: `n_slots` [`Slot`]s.
+    pub(crate) table: &'a wgpu::Buffer,
+    /// `n_slots + 2` u32.
+    pub(crate) cell_start: &'a wgpu::Buffer,
+    /// `n_votes` u32.
+    pub(crate) by_cell: &'a wgpu::Buffer,
+    /// `n_votes + 1` u32.
+    pub(crate) flags: &'a wgpu::Buffer,
+    /// `n_votes` votes.
+    pub(crate) compact: &'a wgpu::Buffer,
+    /// `n_windows + 2` u32.
+    pub(crate) window_kept: &'a wgpu::Buffer,
+}
+
+impl Gpu {
+    /// Builds the feature grid of `nodes` on the GPU
+    /// (`shaders/feature_grid.wgsl`). Should the GPU not finish it (a loop
+    /// cut short, as llvmpipe does after 65535 iterations), the grid built
+    /// by the CPU mirror is uploaded instead: the same grid either way.
+    pub fn build_feature_grid(&self, nodes: &[MapNode], plan: &GridPlan) -> Result<GpuGrid> {
+        let (grid, complete) = self.build_feature_grid_on_gpu(nodes, plan)?;
+        if complete {
+            return Ok(grid);
+        }
+        let host = feature_grid(nodes, plan);
+        let feat: Vec<f32> = host.feat.iter().flatten().copied().collect();
+        Ok(GpuGrid {
+            start: self.upload("grid start", &host.start),
+            sorted: self.upload("grid nodes", &host.nodes),
+            feat: self.upload("grid features", &feat),
+            ..grid
+        })
+    }
+
+    /// The GPU build of the feature grid, and whether it completed.
+    fn build_feature_grid_on_gpu(
+        &self,
+        nodes: &[MapNode],
+        plan: &GridPlan,
+    ) -> Result<(GpuGrid, bool)> {
+        let p = plan.params;
+        let n_cells =
+            p.nx.checked_mul(p.ny)
+                .filter(|&c| c < u32::MAX)
+                .ok_or_else(|| Error::Gpu("feature grid too large".into()))?;
+        let n = plan.candidates.len() as u64;
+        let cells_bytes = (u64::from(n_cells) + 1) * 4;
+        let params_buf = self.uniform(&p);
+        let nodes_buf = self.upload("nodes", nodes);
+        let cand = self.upload("grid candidates", &plan.candidates);
+        let node_cell = self.storage("node cells", n * 4);
+        let cursor = self.storage("grid cursor", cells_bytes);
+        let start = self.storage("grid start", cells_bytes);
+        let scratch = self.storage("grid scratch", n * 4);
+        let sorted = self.storage("grid nodes", n * 4);
+        let feat = self.storage("grid features", n * 8);
+        let k = &self.kernels.feature_grid;
+        self.run("feature_grid", |enc| {
+            let phase = |phase| {
+                self.uniform(&Dispatch {
+                    n: n as u32,
+                    begin: 0,
+                    base: 0,
+                    phase,
+                })
+            };
+            let bufs = |d: &'_ wgpu::Buffer| {
+                [
+                    &params_buf,
+                    d,
+                    &nodes_buf,
+                    &cand,
+                    &node_cell,
+                    &cursor,
+                    &start,
+                    &scratch,
+                    &sorted,
+                    &feat,
+                ]
+                .map(Clone::clone)
+            };
+            let (d0, d1, d2) = (phase(0), phase(1), phase(2));
+            self.dispatch(enc, k, n, &bufs(&d0).each_ref())?;
+            enc.copy_buffer_to_buffer(&cursor, 0, &start, 0, cells_bytes);
+            self.encode_prefix_sum(enc, &start, n_cells + 1)?;
+            enc.copy_buffer_to_buffer(&start, 0, &cursor, 0, cells_bytes);
+            self.dispatch(enc, k, n, &bufs(&d1).each_ref())?;
+            self.dispatch(enc, k, n, &bufs(&d2).each_ref())?;
+            Ok(())
+        })?;
+        // Phase 2 marks the nodes it could not place.
+        let cells: Vec<u32> = self.read(&node_cell, n as usize, "feature_grid read-back")?;
+        let complete = cells.iter().all(|&c| c != u32::MAX);
+        let grid = GpuGrid {
+            params: p,
+            params_buf,
+            start,
+            sorted,
+            feat,
+            nodes: nodes_buf,
+            n_cells,
+        };
+        Ok((grid, complete))
+    }
+
+    /// Reads a resident feature grid back.
+    pub fn read_feature_grid(&self, grid: &GpuGrid) -> Result<FeatureGrid> {
+        let n = grid.params.n_grid as usize;
+        let feat: Vec<f32> = self.read(&grid.feat, 2 * n, "feature_grid read-back")?;
+        Ok(FeatureGrid {
+            params: grid.params,
+            start: self.read(
+                &grid.start,
+                grid.n_cells as usize + 1,
+                "feature_grid read-back",
+            )?,
+            nodes: self.read(&grid.sorted, n, "feature_grid read-back")?,
+            feat: feat.chunks_exact(2).map(|f| [f[0], f[1]]).collect(),
+        })
+    }
+
+    /// Runs `feature_grid` on the GPU and reads the grid back; an error if
+    /// the GPU could not finish it.
+    pub fn feature_grid(&self, nodes: &[MapNode], plan: &GridPlan) -> Result<FeatureGrid> {
+        let (grid, complete) = self.build_feature_grid_on_gpu(nodes, plan)?;
+        if !complete {
+            return Err(Error::Gpu("feature_grid: a loop was cut short".into()));
+        }
+        self.read_feature_grid(&grid)
+    }
+
+    /// Records `range_match` for samples `begin..begin + n` of `samples`,
+    /// writing their counts (and status) at the same indices of `counts`
+    /// (and `status`).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn encode_range_match(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        grid: &GpuGrid,
+        samples: &wgpu::Buffer,
+        counts: &wgpu::Buffer,
+        status: &wgpu::Buffer,
+        begin: u32,
+        n: u32,
+    ) -> Result<()> {
+        let d = self.uniform(&Dispatch {
+            n,
+            begin,
+            base: 0,
+            phase: 0,
+        });
+        let bufs = [
+            &grid.params_buf,
+            &d,
+            samples,
+            &grid.start,
+            &grid.feat,
+            counts,
+            status,
+        ];
+        self.dispatch(enc, &self.kernels.range_match, u64::from(n), &bufs)
+    }
+
+    /// Records `vote` for samples `begin..begin + n`, whose votes start at
+    /// `offsets[begin] = base` and are written from `votes[0]`.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn encode_vote(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        grid: &GpuGrid,
+        samples: &wgpu::Buffer,
+        offsets: &wgpu::Buffer,
+        votes: &wgpu::Buffer,
+        status: &wgpu::Buffer,
+        begin: u32,
+        n: u32,
+        base: u32,
+    ) -> Result<()> {
+        let d = self.uniform(&Dispatch {
+            n,
+            begin,
+            base,
+            phase: 0,
+        });
+        let bufs = [
+            &grid.params_buf,
+            &d,
+            samples,
+            &grid.start,
+            &grid.sorted,
+            &grid.feat,
+            &grid.nodes,
+            offsets,
+            votes,
+            status,
+        ];
+        self.dispatch(enc, &self.kernels.vote, u64::from(n), &bufs)
+    }
+
+    /// Records `grid_count` (its six phases and two prefix sums) and
+    /// `compact` for `n_votes` votes of `n_windows` windows whose tables
+    /// have `n_slots` slots in all.
+    pub(crate) fn encode_grid_count(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        grid: &GpuVoteGrid,
+        b: &CountBuffers<'_>,
+        n_votes: u32,
+        n_windows: u32,
+        n_slots: u32,
+    ) -> Result<()> {
+        let cp = self.uniform(&CountParams {
+            n_windows,
+            n_votes,
+            ..grid.params
+        });
+        let run = |enc: &mut wgpu::CommandEncoder, phase: u32, n: u32| -> Result<()> {
+            let d = self.uniform(&Dispatch {
+                n,
+                begin: 0,
+                base: 0,
+                phase,
+            });
+            let bufs = [
+                &cp,
+                &d,
+                b.votes,
+                b.windows,
+                b.table,
+                &grid.thresholds,
+                b.cell_start,
+                b.by_cell,
+                b.flags,
+            ];
+            self.dispatch(enc, &self.kernels.grid_count, u64::from(n), &bufs)
+        };
+        if n_votes > 0 {
+            run(enc, 0, n_votes)?;
+            run(enc, 1, n_slots)?;
+            self.encode_prefix_sum(enc, b.cell_start, n_slots + 1)?;
+            for phase in 2..=5 {
+                run(enc, phase, n_votes)?;
+            }
+        }
+        self.encode_prefix_sum(enc, b.flags, n_votes + 1)?;
+        let compact = |enc: &mut wgpu::CommandEncoder, phase: u32, n: u32| -> Result<()> {
+            let d = self.uniform(&Dispatch {
+                n,
+                begin: 0,
+                base: 0,
+                phase,
+            });
+            let bufs = [
+                &cp,
+                &d,
+                b.votes,
+                b.flags,
+                b.windows,
+                b.cell_start,
+                b.compact,
+                b.window_kept,
+            ];
+            self.dispatch(enc, &self.kernels.compact, u64::from(n), &bufs)
+        };
+        compact(enc, 0, n_votes)?;
+        compact(enc, 1, n_windows + 1)
+    }
+
+    /// Runs `range_match` on the GPU: the match count of every sample.
+    pub fn range_match(&self, grid: &GpuGrid, samples: &[Sample]) -> Result<Vec<u32>> {
+        let n = u32::try_from(samples.len()).map_err(|_| Error::Gpu("too many samples".into()))?;
+        let samples_buf = self.upload("samples", samples);
+        let counts = self.storage("counts", (u64::from(n) + 1) * 4);
+        let status = self.storage("status", u64::from(n) * 4);
+        self.run("range_match", |enc| {
+            self.encode_range_match(enc, grid, &samples_buf, &counts, &status, 0, n)
+        })?;
+        check_status(
+            &self.read(&status, samples.len(), "range_match read-back")?,
+            "range_match",
+        )?;
+        self.read(&counts, samples.len(), "range_match read-back")
+    }
+
+    /// Runs `vote` on the GPU; `offsets` as for [`super::vote::vote`].
+    pub fn vote(&self, grid: &GpuGrid, samples: &[Sample], offsets: &[u32]) -> Result<Vec<Vote>> {
+        if offsets.len() != samples.len() + 1 || offsets.windows(2).any(|w| w[1] < w[0]) {
+            return Err(Error::Gpu(
+                "vote: offsets must be non-decreasing, one entry more than samples".into(),
+            ));
+        }
+        let n = samples.len() as u32;
+        let base = offsets[0];
+        let total = offsets[samples.len()] - base;
+        let samples_buf = self.upload("samples", samples);
+        let offsets_buf = self.upload("offsets", offsets);
+        let votes = self.storage("votes", u64::from(total) * 20);
+        let status = self.storage("status", u64::from(n) * 4);
+        self.run("vote", |enc| {
+            self.encode_vote(
+                enc,
+                grid,
+                &samples_buf,
+                &offsets_buf,
+                &votes,
+                &status,
+                0,
+                n,
+                base,
+            )
+        })?;
+        check_status(
+            &self.read(&status, samples.len(), "vote read-back")?,
+            "vote",
+        )?;
+        self.read(&votes, total as usize, "vote read-back")
+    }
+
+    /// Uploads the vote grid's thresholds.
+    pub(crate) fn upload_vote_grid(&self, grid: &VoteGrid) -> GpuVoteGrid {
+        let thresholds = if grid.thresholds.is_empty() {
+            vec![0.0f32]
+        } else {
+            grid.thresholds.clone()
+        };
+        GpuVoteGrid {
+            params: grid.params,
+            thresholds: self.upload("yaw thresholds", &thresholds),
+        }
+    }
+
+    /// Runs `grid_count` and `compact` on the GPU for windows whose votes
+    /// are `votes[window_votes[w]..window_votes[w + 1]]`.
+    pub fn grid_count(
+        &self,
+        grid: &VoteGrid,
+        votes: &[Vote],
+        window_votes: &[u32],
+    ) -> Result<GridCountOutput> {
+        let n_windows = window_votes.len().saturating_sub(1) as u32;
+        let n_votes = votes.len() as u32;
+        if window_votes.last().copied().unwrap_or(0) != n_votes
+            || window_votes.first().is_some_and(|&v| v != 0)
+            || window_votes.windows(2).any(|w| w[1] < w[0])
+        {
+            return Err(Error::Gpu(
+                "grid_count: window offsets must rise from 0 to the number of votes".into(),
+            ));
+        }
+        let counts: Vec<u32> = window_votes.windows(2).map(|w| w[1] - w[0]).collect();
+        let layout = window_layout(&counts);
+        let n_slots = layout.last().copied().unwrap_or(0);
+        let vg = self.upload_vote_grid(grid);
+        let votes_buf = self.upload("votes", votes);
+        let windows = self.upload("windows", &layout);
+        let slots = u64::from(n_slots);
+        let nv = u64::from(n_votes);
+        let table = self.storage("table", slots * std::mem::size_of::<Slot>() as u64);
+        let cell_start = self.storage("cell start", (slots + 2) * 4);
+        let by_cell = self.storage("by cell", nv * 4);
+        let flags = self.storage("flags", (nv + 1) * 4);
+        let compact = self.storage("compact", nv * 20);
+        let window_kept = self.storage("window kept", (u64::from(n_windows) + 2) * 4);
+        let bufs = CountBuffers {
+            votes: &votes_buf,
+            windows: &windows,
+            table: &table,
+            cell_start: &cell_start,
+            by_cell: &by_cell,
+            flags: &flags,
+            compact: &compact,
+            window_kept: &window_kept,
+        };
+        self.run("grid_count", |enc| {
+            self.encode_grid_count(enc, &vg, &bufs, n_votes, n_windows, n_slots)
+        })?;
+        let kept: Vec<u32> =
+            self.read(&window_kept, n_windows as usize + 2, "grid_count read-back")?;
+        if kept[n_windows as usize + 1] != 0 {
+            return Err(Error::Gpu(
+                "grid_count: a hash-table insertion failed".into(),
+            ));
+        }
+        let scan: Vec<u32> = self.read(&flags, n_votes as usize + 1, "grid_count read-back")?;
+        let total = kept[n_windows as usize];
+        Ok(GridCountOutput {
+            keep: scan.windows(2).map(|w| w[1] - w[0]).collect(),
+            window_kept: kept[..=n_windows as usize].to_vec(),
+            compact: self.read(&compact, total as usize, "grid_count read-back")?,
+        })
+    }
+
+    /// Runs `prefix_sum` on the GPU: the exclusive prefix sum of `data`.
+    pub fn prefix_sum(&self, data: &[u32]) -> Result<Vec<u32>> {
+        let n = u32::try_from(data.len()).map_err(|_| Error::Gpu("too many items".into()))?;
+        let buf = self.upload("scan data", data);
+        self.run("prefix_sum", |enc| {
+            self.encode_prefix_sum(enc, &buf, n)?;
+            Ok(())
+        })?;
+        self.read(&buf, data.len(), "prefix_sum read-back")
+    }
+}
+
+/// An error when a stage flagged samples it could not finish.
+fn check_status(status: &[u32], stage: &str) -> Result<()> {
+    match status.iter().filter(|&&s| s != 0).count() {
+        0 => Ok(()),
+        n => Err(Error::Gpu(format!(
+            "{stage}: a loop was cut short for {n} samples"
+        ))),
+    }
+}
