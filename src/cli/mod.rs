@@ -2,6 +2,7 @@
 
 mod eval;
 mod locate;
+mod map_build;
 mod common;
 
 use clap::{Parser, Subcommand};
@@ -24,6 +25,8 @@ enum Command {
     Locate(locate::LocateArgs),
     /// Score a results file against ground truth.
     Eval(eval::EvalArgs),
+    /// Magnetic map tools (build a map from a mapping recording).
+    Map(map_build::MapArgs),
 }
 
 /// Runs the command line and maps errors to exit codes: 2 for bad input
@@ -34,6 +37,7 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Locate(args) => locate::run(args, &ui),
         Command::Eval(args) => eval::run(args, &ui),
+        Command::Map(args) => map_build::run(args, &ui),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -8,6 +8,11 @@
 //! halves the vertical step at the same node count, giving the BCO lattice of
 //! parameters (λ√2, λ√2, λ).
 
+pub mod build;
+pub mod fit;
+pub mod gp;
+pub mod survey;
+
 use nalgebra::Vector3;
 
 /// A magnetic map: nodes in `w` and the field at each node (µT).

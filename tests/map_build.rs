@@ -1,0 +1,967 @@
+//! `maght map build`: the reduced-rank GP, its tiling and blending, the
+//! lattice, the std filter, the hyperparameter fit and the command line.
+//!
+//! Run with `cargo test --release --test map_build`. The `#[ignore]`d
+//! `report_*` tests print the measurements of `docs/map_build_results.md`.
+
+use maght::io::{mag_csv, map_csv, tum};
+use maght::map::build::{BuildParams, DEFAULT_MAX_STD, TiledGp, Tiling, build_map, lattice_nodes};
+use maght::map::fit::{FitOptions, fit_hyper};
+use maght::map::gp::{Basis, Domain, Hyper, LINEAR_WEIGHTS, NormalEquations};
+use maght::map::survey::{Survey, survey};
+use maght::map::{MagneticMap, bco_index};
+use maght::recording::PlacedSample;
+use nalgebra::Vector3;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// The survey most tests use: a 12 m room with 15 dipoles, a 90 s walk,
+/// magnetometer at 50 Hz with the paper's noise (σ² = 2 µT²).
+fn room() -> Survey {
+    survey(7, 12.0, 15, 90.0, 50.0, 2f64.sqrt())
+}
+
+/// Random held-out points near the walk: at random times, offset by up to
+/// `reach` m horizontally and 5 cm vertically.
+fn held_out(s: &Survey, n: usize, reach: f64, seed: u64) -> Vec<Vector3<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (t0, t1) = s.poses.span().unwrap();
+    (0..n)
+        .map(|_| {
+            let p = s
+                .poses
+                .interpolate(rng.random_range(t0..t1))
+                .unwrap()
+                .position;
+            p + Vector3::new(
+                rng.random_range(-reach..reach),
+                rng.random_range(-reach..reach),
+                rng.random_range(-0.05..0.05),
+            )
+        })
+        .collect()
+}
+
+/// RMS over points and components of `predict − truth`.
+fn rmse(
+    points: &[Vector3<f64>],
+    predict: impl Fn(&Vector3<f64>) -> Vector3<f64>,
+    s: &Survey,
+) -> f64 {
+    let sum: f64 = points
+        .iter()
+        .map(|p| (predict(p) - s.field.field_at(p)).norm_squared())
+        .sum();
+    (sum / (3.0 * points.len() as f64)).sqrt()
+}
+
+/// The field of the nearest sample (the nearest-neighbour baseline).
+fn nearest(samples: &[PlacedSample], p: &Vector3<f64>) -> Vector3<f64> {
+    samples
+        .iter()
+        .min_by(|a, b| {
+            (a.position - p)
+                .norm_squared()
+                .total_cmp(&(b.position - p).norm_squared())
+        })
+        .unwrap()
+        .field
+}
+
+/// Minimum distance from `p` to any sample.
+fn distance_to_data(samples: &[PlacedSample], p: &Vector3<f64>) -> f64 {
+    samples
+        .iter()
+        .map(|s| (s.position - p).norm())
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn recovers_dipole_field_near_the_walk() {
+    let s = room();
+    let gp = TiledGp::fit(&s.samples, &BuildParams::default()).unwrap();
+    let points = held_out(&s, 400, 0.2, 1);
+    let gp_rmse = rmse(&points, |p| gp.predict(p).unwrap().0, &s);
+    let nn_rmse = rmse(&points, |p| nearest(&s.samples, p), &s);
+    // The noise floor is σ_noise = 1.41 µT per component; averaging many
+    // nearby samples puts the GP well below it, and well below the
+    // nearest noisy sample.
+    assert!(
+        gp_rmse < 0.5,
+        "GP RMSE {gp_rmse:.3} µT (nearest neighbour {nn_rmse:.3})"
+    );
+    assert!(
+        gp_rmse < 0.5 * nn_rmse,
+        "GP {gp_rmse:.3} vs nearest neighbour {nn_rmse:.3}"
+    );
+    // The field varies by tens of µT over the room: the test is not trivial.
+    let spread = rmse(&points, |_| s.field.background, &s);
+    assert!(spread > 2.0, "field anomaly RMS {spread:.2} µT");
+}
+
+#[test]
+fn basis_approximates_se_kernel_inside_the_domain() {
+    let hyper = Hyper::default();
+    // A tile's domain with the default tiling.
+    let domain = Tiling::new(&BuildParams::default()).domain([0, 0, 0]);
+    for (m, tol_potential, tol_field) in [(512, 0.03, 0.10), (3000, 0.003, 0.01)] {
+        let basis = Basis::new(domain, m).unwrap();
+        let prior = basis.prior_variances(&hyper);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let inner = |rng: &mut ChaCha8Rng| {
+            Vector3::new(
+                rng.random_range(0.0..5.0),
+                rng.random_range(0.0..5.0),
+                rng.random_range(0.5..1.5),
+            )
+        };
+        let (mut worst_k, mut worst_f) = (0.0f64, 0.0f64);
+        for _ in 0..200 {
+            let x = inner(&mut rng);
+            // Pairs at all distances up to ~3 l.
+            let y = x + (inner(&mut rng) - x) * rng.random_range(0.0..1.0);
+            let (mut px, mut py) = (vec![0.0; m], vec![0.0; m]);
+            basis.potential(&x, &mut px);
+            basis.potential(&y, &mut py);
+            let approx: f64 = (0..m)
+                .map(|j| prior[LINEAR_WEIGHTS + j] * px[j] * py[j])
+                .sum();
+            worst_k = worst_k.max((approx - hyper.se_kernel(&x, &y)).abs() / hyper.sigma2_se);
+            // The field covariance of the model (design blocks) against the
+            // exact ∇∇ᵀ k, both including the linear part.
+            let (mut dx, mut dy) = (
+                vec![0.0; 3 * basis.weights()],
+                vec![0.0; 3 * basis.weights()],
+            );
+            basis.design(&x, &mut dx);
+            basis.design(&y, &mut dy);
+            let mw = basis.weights();
+            let exact = hyper.field_covariance(&x, &y);
+            for a in 0..3 {
+                for b in 0..3 {
+                    let c: f64 = (0..mw)
+                        .map(|j| prior[j] * dx[a * mw + j] * dy[b * mw + j])
+                        .sum();
+                    worst_f = worst_f.max((c - exact[(a, b)]).abs() / (hyper.sigma2_se / hyper.l2));
+                }
+            }
+        }
+        assert!(
+            worst_k < tol_potential,
+            "m = {m}: potential kernel error {worst_k:.4} σ²_SE"
+        );
+        assert!(
+            worst_f < tol_field,
+            "m = {m}: field covariance error {worst_f:.4} σ²_SE/l²"
+        );
+    }
+}
+
+/// A short noisy walk, and the exact GP posterior (full curl-free kernel
+/// σ²_lin I + ∇∇ᵀ k_SE, no basis, no boundary) at 20 points up to 1 m from it.
+struct ExactCase {
+    data: Vec<PlacedSample>,
+    points: Vec<Vector3<f64>>,
+    exact: Vec<(Vector3<f64>, f64)>,
+    lo: Vector3<f64>,
+    hi: Vector3<f64>,
+}
+
+fn exact_case(hyper: &Hyper) -> ExactCase {
+    let s = survey(2, 6.0, 4, 6.0, 25.0, 2f64.sqrt());
+    let data = s.samples.clone();
+    let (lo, hi) = data.iter().fold(
+        (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        ),
+        |(lo, hi), p| (lo.inf(&p.position), hi.sup(&p.position)),
+    );
+    let n = 3 * data.len();
+    let mut k = nalgebra::DMatrix::zeros(n, n);
+    let mut y = nalgebra::DVector::zeros(n);
+    for (i, a) in data.iter().enumerate() {
+        for d in 0..3 {
+            y[3 * i + d] = a.field[d];
+        }
+        for (j, b) in data.iter().enumerate() {
+            let c = hyper.field_covariance(&a.position, &b.position);
+            k.view_mut((3 * i, 3 * j), (3, 3)).copy_from(&c);
+        }
+    }
+    for i in 0..n {
+        k[(i, i)] += hyper.sigma2_noise;
+    }
+    let chol = k.cholesky().unwrap();
+    let alpha = chol.solve(&y);
+    let points = held_out(&s, 20, 1.0, 8);
+    let exact = points
+        .iter()
+        .map(|x| {
+            let mut ks = nalgebra::DMatrix::zeros(n, 3);
+            for (i, a) in data.iter().enumerate() {
+                ks.view_mut((3 * i, 0), (3, 3))
+                    .copy_from(&hyper.field_covariance(&a.position, x));
+            }
+            let mean = ks.transpose() * &alpha;
+            let cov = hyper.field_covariance(x, x) - ks.transpose() * chol.solve(&ks);
+            (
+                Vector3::new(mean[0], mean[1], mean[2]),
+                (cov.trace() / 3.0).sqrt(),
+            )
+        })
+        .collect();
+    ExactCase {
+        data,
+        points,
+        exact,
+        lo,
+        hi,
+    }
+}
+
+/// Largest mean difference (µT) and relative std difference of the
+/// reduced-rank posterior on `domain` with `m` functions against the exact GP.
+fn versus_exact(case: &ExactCase, hyper: &Hyper, domain: Domain, m: usize) -> (f64, f64) {
+    let mut normal = NormalEquations::new(Basis::new(domain, m).unwrap());
+    for p in &case.data {
+        normal.push(&p.position, &p.field);
+    }
+    let post = normal.finish().posterior(hyper).unwrap();
+    let (mut worst_mean, mut worst_std) = (0.0f64, 0.0f64);
+    for (x, (mean, std)) in case.points.iter().zip(&case.exact) {
+        let p = post.predict(x);
+        worst_mean = worst_mean.max((p.mean - mean).amax());
+        worst_std = worst_std.max((p.std() - std).abs() / std);
+    }
+    (worst_mean, worst_std)
+}
+
+#[test]
+fn reduced_rank_posterior_matches_the_exact_gp() {
+    let hyper = Hyper::default();
+    let case = exact_case(&hyper);
+    // (a) A box with a 2.5 l margin and a rich basis: the approximation
+    // converges to the exact GP.
+    let pad = Vector3::repeat(2.5 * hyper.length_scale() + 1.0);
+    let rich = Domain::from_corners(case.lo - pad, case.hi + pad);
+    let (mean, std) = versus_exact(&case, &hyper, rich, 2000);
+    assert!(
+        mean < 0.01 && std < 0.002,
+        "m = 2000: mean {mean} µT, std {std}"
+    );
+    // (b) A default tile's domain with the paper's 512 functions.
+    let tile = Domain {
+        center: (case.lo + case.hi) / 2.0,
+        half: Tiling::new(&BuildParams::default()).domain([0, 0, 0]).half,
+    };
+    let (mean, std) = versus_exact(&case, &hyper, tile, 512);
+    assert!(
+        mean < 0.3 && std < 0.03,
+        "m = 512: mean {mean} µT, std {std}"
+    );
+}
+
+#[test]
+fn linear_part_reproduces_a_constant_field() {
+    let b0 = Vector3::new(19.0, 2.0, -44.0);
+    let domain = Domain {
+        center: Vector3::new(2.5, 2.5, 1.0),
+        half: Vector3::new(7.1, 7.1, 4.1),
+    };
+    let basis = Basis::new(domain, 512).unwrap();
+    // Exactly: weights (B₀, 0, …) give B₀ everywhere.
+    let mut d = vec![0.0; 3 * basis.weights()];
+    let mw = basis.weights();
+    for p in [Vector3::new(0.3, 4.0, 1.2), Vector3::new(-4.0, 6.0, -2.0)] {
+        basis.design(&p, &mut d);
+        for c in 0..3 {
+            let v: f64 = (0..3).map(|j| d[c * mw + j] * b0[j]).sum();
+            assert_eq!(v, b0[c]);
+        }
+    }
+    // Fitted to noiseless samples of a constant field with the SE part
+    // switched off, the posterior is B₀ everywhere, far from the data too
+    // (up to the prior's shrinkage, B₀·σ²_noise/(N σ²_lin) ≈ 10⁻⁴ µT).
+    let s = survey(1, 6.0, 0, 20.0, 20.0, 0.0);
+    assert!(s.field.dipoles.is_empty() && s.samples.len() > 300);
+    let mut normal = NormalEquations::new(basis);
+    for p in &s.samples {
+        normal.push(&p.position, &b0);
+    }
+    let gram = normal.finish();
+    let linear_only = Hyper {
+        sigma2_se: 1e-9,
+        ..Hyper::default()
+    };
+    let post = gram.posterior(&linear_only).unwrap();
+    for p in held_out(&s, 50, 3.0, 4) {
+        let e = (post.predict(&p).mean - b0).norm();
+        assert!(e < 1e-3, "error {e} µT at {p:?}");
+    }
+    // With the paper's hyperparameters the SE part may take a share of a
+    // constant field locally, but the linear part carries almost all of it
+    // and the field is reproduced along the walk.
+    let post = gram.posterior(&Hyper::default()).unwrap();
+    let w = post.mean_weights();
+    let lin = Vector3::new(w[0], w[1], w[2]);
+    assert!((lin - b0).norm() < 0.05 * b0.norm(), "B0 {lin:?}");
+    for p in s.samples.iter().step_by(7) {
+        let e = (post.predict(&p.position).mean - b0).norm();
+        assert!(e < 0.05, "error {e} µT at {:?}", p.position);
+    }
+}
+
+#[test]
+fn tiles_blend_without_seams_and_agree_with_one_domain() {
+    let s = survey(11, 10.0, 8, 60.0, 25.0, 2f64.sqrt());
+    let tiled_params = BuildParams::default();
+    let tiled = TiledGp::fit(&s.samples, &tiled_params).unwrap();
+    assert!(tiled.tiles().len() >= 4);
+    // Weights are a partition of unity where all neighbours are solved.
+    let tiling = Tiling::new(&tiled_params);
+    for x in [4.0, 4.5, 5.0, 5.5, 6.0] {
+        let p = Vector3::new(x, 5.3, 1.2);
+        let sum: f64 = tiled
+            .tiles()
+            .iter()
+            .map(|(k, _)| tiling.weight(*k, &p))
+            .sum();
+        assert!((sum - 1.0).abs() < 1e-12, "weights sum to {sum} at {p:?}");
+    }
+    // Cross the core face x = 5 near the walk in 1 mm steps: the blended
+    // map changes no faster than the true field does, while the two tiles on
+    // either side disagree by much more than that (a hard switch would jump).
+    let crossing = s
+        .samples
+        .iter()
+        .min_by(|a, b| {
+            (a.position.x - 5.0)
+                .abs()
+                .total_cmp(&(b.position.x - 5.0).abs())
+        })
+        .unwrap()
+        .position;
+    let line: Vec<Vector3<f64>> = (0..=2000)
+        .map(|i| Vector3::new(4.0 + i as f64 * 1e-3, crossing.y, crossing.z))
+        .collect();
+    let blended: Vec<Vector3<f64>> = line.iter().map(|p| tiled.predict(p).unwrap().0).collect();
+    let truth: Vec<Vector3<f64>> = line.iter().map(|p| s.field.field_at(p)).collect();
+    let max_step = |v: &[Vector3<f64>]| {
+        v.windows(2)
+            .map(|w| (w[1] - w[0]).amax())
+            .fold(0.0, f64::max)
+    };
+    let (step, true_step) = (max_step(&blended), max_step(&truth));
+    let key_of = |x: f64| {
+        [
+            (x / 5.0).floor() as i64,
+            (crossing.y / 5.0).floor() as i64,
+            0,
+        ]
+    };
+    let find = |k: [i64; 3]| &tiled.tiles().iter().find(|(key, _)| *key == k).unwrap().1;
+    let face = Vector3::new(5.0, crossing.y, crossing.z);
+    let (left, right) = (find(key_of(4.9)), find(key_of(5.1)));
+    let seam = (left.predict(&face).mean - right.predict(&face).mean).amax();
+    assert!(
+        step < 2.0 * true_step + 1e-3,
+        "step {step} vs true {true_step}"
+    );
+    assert!(
+        seam > 10.0 * step,
+        "tiles disagree by {seam}, blended step {step}"
+    );
+
+    println!("step {step:.2e} (true {true_step:.2e}), seam {seam:.3}");
+
+    // One domain holding all the data (core 10×10×2, no overlap) with the
+    // same basis density per volume: the tiled map agrees with it where both
+    // are valid (near the walk).
+    let volume = |t: &Tiling| t.domain([0, 0, 0]).half.product();
+    let mut single_params = BuildParams {
+        core: Vector3::new(10.0, 10.0, 2.0),
+        overlap: Vector3::zeros(),
+        ..BuildParams::default()
+    };
+    let ratio = volume(&Tiling::new(&single_params)) / volume(&tiling);
+    single_params.basis = (512.0 * ratio).round() as usize;
+    let single = TiledGp::fit(&s.samples, &single_params).unwrap();
+    assert_eq!(single.tiles().len(), 1);
+    let points = held_out(&s, 300, 0.3, 9);
+    let (mut d2, mut s2) = (0.0, 0.0);
+    for p in &points {
+        let (a, b) = (tiled.predict(p).unwrap(), single.predict(p).unwrap());
+        d2 += (a.0 - b.0).norm_squared();
+        s2 += (a.1 - b.1).powi(2);
+    }
+    let diff = (d2 / (3.0 * points.len() as f64)).sqrt();
+    let std_diff = (s2 / points.len() as f64).sqrt();
+    let err_single = rmse(&points, |p| single.predict(p).unwrap().0, &s);
+    println!(
+        "basis {} diff {diff:.3} std diff {std_diff:.3} single error {err_single:.3}",
+        single_params.basis
+    );
+    assert!(
+        diff < 0.1,
+        "tiled vs single-domain RMS difference {diff:.3} µT (single error {err_single:.3})"
+    );
+    assert!(
+        std_diff < 0.1,
+        "tiled vs single-domain std RMS difference {std_diff:.3} µT"
+    );
+}
+
+/// A map of the room built with the default parameters except `max_std`.
+fn room_map(s: &Survey, max_std: f64) -> MagneticMap {
+    let params = BuildParams {
+        max_std,
+        ..BuildParams::default()
+    };
+    build_map(&s.samples, &params, &()).unwrap().map
+}
+
+#[test]
+fn lattice_is_bco_aligned_to_the_origin_with_std_column() {
+    let s = room();
+    let lambda = 0.5;
+    let map = room_map(&s, DEFAULT_MAX_STD);
+    let std = map.std.as_ref().expect("std column");
+    assert_eq!(std.len(), map.len());
+    assert!(map.len() > 80, "{} nodes", map.len());
+    for (p, sd) in map.positions.iter().zip(std) {
+        assert!(*sd >= 0.0 && *sd < DEFAULT_MAX_STD);
+        // On the BCO lattice anchored at 0: x, y multiples of λ, z a
+        // multiple of λ, shifted by λ/2 on columns with odd i + j.
+        let (i, j, k) = bco_index(*p, Vector3::zeros(), lambda);
+        let shift = if (i + j).rem_euclid(2) == 1 { 0.5 } else { 0.0 };
+        let q = Vector3::new(i as f64, j as f64, k as f64 + shift) * lambda;
+        assert_eq!(*p, q, "node off the lattice");
+    }
+    // Nearest neighbours are λ apart (vertical) and no closer.
+    let first = map.positions[0];
+    let nn = map.positions[1..]
+        .iter()
+        .map(|q| (q - first).norm())
+        .fold(f64::INFINITY, f64::min);
+    assert!(nn >= lambda - 1e-12);
+    // A run on part of the walk puts its nodes exactly on the same positions.
+    let half = Survey {
+        samples: s.samples[..s.samples.len() / 3].to_vec(),
+        ..s.clone()
+    };
+    let part = room_map(&half, DEFAULT_MAX_STD);
+    let all: std::collections::HashSet<[u64; 3]> = map
+        .positions
+        .iter()
+        .map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
+        .collect();
+    let shared = part
+        .positions
+        .iter()
+        .filter(|p| all.contains(&[p.x.to_bits(), p.y.to_bits(), p.z.to_bits()]))
+        .count();
+    assert!(
+        shared as f64 > 0.9 * part.len() as f64,
+        "{shared} of {}",
+        part.len()
+    );
+    // lattice_nodes agrees with itself on overlapping boxes of odd corners.
+    let a = lattice_nodes(
+        Vector3::new(-1.3, 0.7, -0.2),
+        Vector3::new(2.0, 3.0, 1.0),
+        lambda,
+    );
+    let b = lattice_nodes(
+        Vector3::new(0.2, -2.0, 0.0),
+        Vector3::new(3.0, 2.2, 2.0),
+        lambda,
+    );
+    for (ka, pa) in &a {
+        if let Some((_, pb)) = b.iter().find(|(kb, _)| kb == ka) {
+            assert_eq!(pa, pb);
+        }
+        let shift = if (ka[0] + ka[1]).rem_euclid(2) == 1 {
+            0.25
+        } else {
+            0.0
+        };
+        assert!((pa.z - (ka[2] as f64 * lambda + shift)).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn max_std_drops_nodes_far_from_data() {
+    let s = room();
+    let everything = room_map(&s, f64::INFINITY);
+    let kept = room_map(&s, DEFAULT_MAX_STD);
+    assert!(
+        kept.len() < everything.len() / 4,
+        "{} of {}",
+        kept.len(),
+        everything.len()
+    );
+    let std = everything.std.as_ref().unwrap();
+    let dist: Vec<f64> = everything
+        .positions
+        .iter()
+        .map(|p| distance_to_data(&s.samples, p))
+        .collect();
+    let err2 = |m: &MagneticMap, i: usize| {
+        (m.fields[i] - s.field.field_at(&m.positions[i])).norm_squared()
+    };
+    // Far nodes exist in the unfiltered map, all with a large std.
+    let far: Vec<usize> = (0..everything.len()).filter(|&i| dist[i] > 1.5).collect();
+    assert!(far.len() > everything.len() / 2);
+    assert!(
+        far.iter().all(|&i| std[i] > DEFAULT_MAX_STD),
+        "a node 1.5 m from data has a small std"
+    );
+    // Nodes on the walk are sure.
+    let near: Vec<usize> = (0..everything.len()).filter(|&i| dist[i] < 0.15).collect();
+    assert!(!near.is_empty());
+    let worst = near.iter().map(|&i| std[i]).fold(0.0, f64::max);
+    assert!(worst < 1.5, "a node on the walk has a std of {worst:.2} µT");
+    // The kept nodes are the ones near the walk, and accurate.
+    let kdist: Vec<f64> = kept
+        .positions
+        .iter()
+        .map(|p| distance_to_data(&s.samples, p))
+        .collect();
+    assert!(
+        kdist.iter().all(|&d| d < 1.2),
+        "kept a node {:.2} m from data",
+        kdist.iter().cloned().fold(0.0, f64::max)
+    );
+    let kept_rmse =
+        ((0..kept.len()).map(|i| err2(&kept, i)).sum::<f64>() / (3.0 * kept.len() as f64)).sqrt();
+    let dropped: Vec<usize> = (0..everything.len())
+        .filter(|&i| std[i] >= DEFAULT_MAX_STD)
+        .collect();
+    let dropped_rmse = (dropped.iter().map(|&i| err2(&everything, i)).sum::<f64>()
+        / (3.0 * dropped.len() as f64))
+        .sqrt();
+    assert!(kept_rmse < 2.0, "map RMSE on kept nodes {kept_rmse:.3} µT");
+    assert!(
+        dropped_rmse > 3.0 * kept_rmse,
+        "dropped {dropped_rmse:.3} vs kept {kept_rmse:.3} µT"
+    );
+}
+
+#[test]
+fn fit_recovers_the_noise_and_raises_the_likelihood() {
+    // Noise of σ² = 0.5 µT², started from the paper's σ² = 2.
+    let s = survey(5, 10.0, 10, 60.0, 25.0, 0.5f64.sqrt());
+    let report = fit_hyper(&s.samples, &BuildParams::default(), &FitOptions::default()).unwrap();
+    assert!(
+        report.log_likelihood > report.initial_log_likelihood + 10.0,
+        "{report:?}"
+    );
+    let noise = report.hyper.sigma2_noise;
+    assert!(
+        (0.35..0.75).contains(&noise),
+        "fitted σ²_noise {noise} for a true 0.5: {report:?}"
+    );
+    assert_eq!(report.hyper.sigma2_lin, Hyper::default().sigma2_lin);
+}
+
+// ---------------------------------------------------------------- CLI ----
+
+fn maght(args: &[&str], threads: Option<&str>) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_maght"));
+    cmd.args(args);
+    if let Some(t) = threads {
+        cmd.env("RAYON_NUM_THREADS", t);
+    }
+    cmd.output().unwrap()
+}
+
+/// Writes a small survey's poses and magnetometer files into `dir`.
+fn write_inputs(dir: &Path) -> (String, String) {
+    let s = survey(3, 8.0, 6, 30.0, 20.0, 1.0);
+    let poses = dir.join("gt.tum");
+    let mag = dir.join("mag.csv");
+    tum::write_tum(&poses, &s.poses.poses).unwrap();
+    mag_csv::write_mag(&mag, &s.mag).unwrap();
+    (poses.display().to_string(), mag.display().to_string())
+}
+
+#[test]
+fn cli_builds_a_deterministic_map_with_std_column() {
+    let dir = tempfile::tempdir().unwrap();
+    let (poses, mag) = write_inputs(dir.path());
+    let out1 = dir.path().join("map1.csv").display().to_string();
+    let out2 = dir.path().join("map2.csv").display().to_string();
+    let base = [
+        "map", "build", "--poses", &poses, "--mag", &mag, "--lambda", "0.5",
+    ];
+    let run = |out: &str, threads: &str| {
+        let mut args = base.to_vec();
+        args.extend(["--out", out]);
+        let o = maght(&args, Some(threads));
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&out1, "1");
+    run(&out2, "2");
+    let (a, b) = (std::fs::read(&out1).unwrap(), std::fs::read(&out2).unwrap());
+    assert!(a == b, "1 and 2 threads give different maps");
+    run(&out2, "2");
+    assert!(a == std::fs::read(&out2).unwrap(), "two runs differ");
+    let text = String::from_utf8(a).unwrap();
+    assert!(text.starts_with("x,y,z,mx,my,mz,std\n"));
+    let map = map_csv::read_map(Path::new(&out1)).unwrap();
+    assert!(map.len() > 100 && map.std.is_some());
+}
+
+#[test]
+fn cli_fit_reports_the_fitted_hyperparameters() {
+    let dir = tempfile::tempdir().unwrap();
+    let (poses, mag) = write_inputs(dir.path());
+    let out = dir.path().join("map.csv");
+    let out_s = out.display().to_string();
+    let args = [
+        "map",
+        "build",
+        "--poses",
+        &poses,
+        "--mag",
+        &mag,
+        "--out",
+        &out_s,
+        "--fit",
+        "--fit-samples",
+        "2000",
+    ];
+    let o = maght(&args, None);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("fit (") && stderr.contains("sigma2-noise"),
+        "{stderr}"
+    );
+    assert!(map_csv::read_map(&out).unwrap().std.is_some());
+}
+
+#[test]
+fn cli_bad_input_exits_2_naming_file_and_line_without_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let (poses, mag) = write_inputs(dir.path());
+    let out = dir.path().join("map.csv");
+    let out_s = out.display().to_string();
+    let check = |poses: &str, mag: &str, extra: &[&str], expect: &str| {
+        let mut args = vec![
+            "map", "build", "--poses", poses, "--mag", mag, "--out", &out_s,
+        ];
+        args.extend(extra);
+        let o = maght(&args, None);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(expect), "expected '{expect}' in: {stderr}");
+        assert!(!out.exists(), "an output file was left behind");
+    };
+    // A malformed magnetometer line: file and line named.
+    let text = std::fs::read_to_string(&mag).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    lines[4] = "1.0,abc,2,3".into();
+    let bad_mag = dir.path().join("bad_mag.csv");
+    std::fs::write(&bad_mag, lines.join("\n")).unwrap();
+    check(&poses, &bad_mag.display().to_string(), &[], "bad_mag.csv:5");
+    // A NaN in the poses.
+    let text = std::fs::read_to_string(&poses).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    lines[2] = "0.0666 NaN 1 1 0 0 0 1".into();
+    let bad_poses = dir.path().join("bad_gt.tum");
+    std::fs::write(&bad_poses, lines.join("\n")).unwrap();
+    check(&bad_poses.display().to_string(), &mag, &[], "bad_gt.tum:3");
+    // An empty magnetometer file (header only).
+    let empty = dir.path().join("empty.csv");
+    std::fs::write(&empty, "t,mx,my,mz\n").unwrap();
+    check(&poses, &empty.display().to_string(), &[], "empty.csv");
+    // Samples outside the poses' time span, and too few inside it.
+    let late = dir.path().join("late.csv");
+    std::fs::write(&late, "t,mx,my,mz\n1000,1,2,3\n1001,1,2,3\n").unwrap();
+    check(&poses, &late.display().to_string(), &[], "late.csv");
+    let few = dir.path().join("few.csv");
+    std::fs::write(&few, "t,mx,my,mz\n1,1,2,3\n2,1,2,3\n").unwrap();
+    check(&poses, &few.display().to_string(), &[], "at least 10");
+    // Bad parameters.
+    check(&poses, &mag, &["--l2=-1"], "l2");
+    check(&poses, &mag, &["--lambda", "0"], "lambda");
+    check(&poses, &mag, &["--overlap", "6,1,1"], "overlap");
+    check(&poses, &mag, &["--domain", "5,5"], "domain");
+    check(&poses, &mag, &["--max-std", "1e-9"], "max-std");
+}
+
+// ------------------------------------------------------------ reports ----
+
+/// Inverse-distance weighting (power 2) of the `k` nearest samples.
+fn idw(samples: &[PlacedSample], p: &Vector3<f64>, k: usize) -> Vector3<f64> {
+    let near = k_nearest(samples, p, k);
+    let (mut sum, mut wsum) = (Vector3::zeros(), 0.0);
+    for (d2, s) in near {
+        let w = 1.0 / d2.max(1e-12);
+        sum += s.field * w;
+        wsum += w;
+    }
+    sum / wsum
+}
+
+/// Local linear regression: the affine field `a + G (x − p)` fitted by least
+/// squares to the `k` nearest samples, evaluated at `p`.
+fn local_linear(samples: &[PlacedSample], p: &Vector3<f64>, k: usize) -> Vector3<f64> {
+    let near = k_nearest(samples, p, k);
+    let mut ata = nalgebra::Matrix4::<f64>::zeros();
+    let mut atb = nalgebra::Matrix4x3::<f64>::zeros();
+    for (_, s) in &near {
+        let d = s.position - p;
+        let row = nalgebra::Vector4::new(1.0, d.x, d.y, d.z);
+        ata += row * row.transpose();
+        atb += row * s.field.transpose();
+    }
+    // A little ridge: samples along a line leave the gradient across it unknown.
+    ata +=
+        nalgebra::Matrix4::from_diagonal(&nalgebra::Vector4::new(0.0, 1e-3, 1e-3, 1e-3)) * k as f64;
+    let sol = ata.try_inverse().map(|inv| inv * atb).unwrap();
+    Vector3::new(sol[(0, 0)], sol[(0, 1)], sol[(0, 2)])
+}
+
+fn k_nearest<'a>(
+    samples: &'a [PlacedSample],
+    p: &Vector3<f64>,
+    k: usize,
+) -> Vec<(f64, &'a PlacedSample)> {
+    let mut all: Vec<(f64, &PlacedSample)> = samples
+        .iter()
+        .map(|s| ((s.position - p).norm_squared(), s))
+        .collect();
+    let k = k.min(all.len());
+    all.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
+    all.truncate(k);
+    all
+}
+
+/// A map evaluated at a point, for the comparison table.
+type Predictor<'a> = Box<dyn Fn(&Vector3<f64>) -> Vector3<f64> + 'a>;
+
+/// Prints the accuracy comparison of `docs/map_build_results.md`.
+/// `cargo test --release --test map_build -- --ignored --nocapture report_accuracy`
+#[test]
+#[ignore]
+fn report_accuracy() {
+    let s = survey(7, 20.0, 40, 120.0, 100.0, 2f64.sqrt());
+    println!(
+        "survey: 20 m room, 40 dipoles, 120 s walk, 100 Hz, noise σ² = 2 µT²; {} samples",
+        s.samples.len()
+    );
+    // Hold out one 4 s block of the walk (5 m of path) in four: the maps
+    // are built from the rest and scored where they never saw data.
+    let block = |t: f64| ((t / 4.0).floor() as i64) % 4 == 1;
+    let train: Vec<PlacedSample> = s.samples.iter().filter(|p| !block(p.t)).cloned().collect();
+    let test_on_path: Vec<Vector3<f64>> = s
+        .samples
+        .iter()
+        .filter(|p| block(p.t))
+        .step_by(25)
+        .map(|p| p.position)
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let offsets: Vec<Vector3<f64>> = train
+        .iter()
+        .step_by(50)
+        .map(|p| {
+            let a = rng.random_range(0.0..std::f64::consts::TAU);
+            p.position + Vector3::new(a.cos(), a.sin(), 0.0) * 0.25
+        })
+        .collect();
+    let gp = TiledGp::fit(&train, &BuildParams::default()).unwrap();
+    let t = std::time::Instant::now();
+    let fit = fit_hyper(&train, &BuildParams::default(), &FitOptions::default()).unwrap();
+    println!("fit in {:.2} s: {fit:?}", t.elapsed().as_secs_f64());
+    let fitted_params = BuildParams {
+        hyper: fit.hyper,
+        ..BuildParams::default()
+    };
+    let gp_fit = TiledGp::fit(&train, &fitted_params).unwrap();
+    println!(
+        "train {} samples, {} tiles; held-out: {} points in held-out walk blocks, {} points 0.25 m beside the training walk",
+        train.len(),
+        gp.tiles().len(),
+        test_on_path.len(),
+        offsets.len()
+    );
+    let s_ref = &s;
+    for (name, points) in [
+        ("held-out blocks", &test_on_path),
+        ("0.25 m beside walk", &offsets),
+    ] {
+        let rows: [(&str, Predictor); 5] = [
+            (
+                "GP (paper hyperparameters)",
+                Box::new(|p| gp.predict(p).unwrap().0),
+            ),
+            (
+                "GP (--fit hyperparameters)",
+                Box::new(|p| gp_fit.predict(p).unwrap().0),
+            ),
+            ("nearest neighbour", Box::new(|p| nearest(&train, p))),
+            ("IDW k=8 p=2", Box::new(|p| idw(&train, p, 8))),
+            (
+                "local linear k=32",
+                Box::new(|p| local_linear(&train, p, 32)),
+            ),
+        ];
+        for (label, f) in rows.iter() {
+            println!("| {name} | {label} | {:.3} |", rmse(points, f, s_ref));
+        }
+    }
+    // Map nodes: error against std and distance to data.
+    for hyper in [BuildParams::default().hyper, fit.hyper] {
+        println!("nodes with {hyper:?}");
+        let params = BuildParams {
+            max_std: f64::INFINITY,
+            hyper,
+            ..BuildParams::default()
+        };
+        let map = build_map(&s.samples, &params, &()).unwrap().map;
+        let std = map.std.as_ref().unwrap();
+        println!("nodes predicted: {}", map.len());
+        for (lo, hi) in [
+            (0.0, 0.25),
+            (0.25, 0.5),
+            (0.5, 1.0),
+            (1.0, 1.5),
+            (1.5, 2.0),
+            (2.0, 3.0),
+            (3.0, 5.0),
+            (5.0, f64::INFINITY),
+        ] {
+            let idx: Vec<usize> = (0..map.len())
+                .filter(|&i| std[i] >= lo && std[i] < hi)
+                .collect();
+            if idx.is_empty() {
+                continue;
+            }
+            let err = (idx
+                .iter()
+                .map(|&i| (map.fields[i] - s.field.field_at(&map.positions[i])).norm_squared())
+                .sum::<f64>()
+                / (3.0 * idx.len() as f64))
+                .sqrt();
+            let dist = idx
+                .iter()
+                .map(|&i| distance_to_data(&s.samples, &map.positions[i]))
+                .sum::<f64>()
+                / idx.len() as f64;
+            println!(
+                "| std [{lo}, {hi}) | {} nodes | RMSE {err:.3} µT | mean distance to data {dist:.2} m |",
+                idx.len()
+            );
+        }
+        for t in [1.0, 1.5, 2.0, 2.5, 3.0, 4.0] {
+            let idx: Vec<usize> = (0..map.len()).filter(|&i| std[i] < t).collect();
+            let err = (idx
+                .iter()
+                .map(|&i| (map.fields[i] - s.field.field_at(&map.positions[i])).norm_squared())
+                .sum::<f64>()
+                / (3.0 * idx.len() as f64))
+                .sqrt();
+            let dmax = idx
+                .iter()
+                .map(|&i| distance_to_data(&s.samples, &map.positions[i]))
+                .fold(0.0, f64::max);
+            println!(
+                "| max-std {t} | {} nodes | RMSE {err:.3} µT | farthest node from data {dmax:.2} m |",
+                idx.len()
+            );
+        }
+    }
+}
+
+/// Prints the basis size / margin / overlap trade-off of the results doc:
+/// the reduced-rank posterior on one tile's domain against the exact GP,
+/// with the walk in the middle of the tile's data box and at its edge.
+/// `cargo test --release --test map_build -- --ignored --nocapture report_basis`
+#[test]
+#[ignore]
+fn report_basis_tradeoff() {
+    let hyper = Hyper::default();
+    let l = hyper.length_scale();
+    let case = exact_case(&hyper);
+    println!(
+        "| overlap (xy) | margin | m | mean diff, walk centred (µT) | std diff, centred | mean diff, walk at data-box edge | std diff, edge |"
+    );
+    for (ov, mg) in [
+        (2.0, 2.0 * l),
+        (1.0, 2.0 * l),
+        (1.5, 1.5 * l),
+        (1.0, 1.5 * l),
+        (1.0, 1.0 * l),
+    ] {
+        for m in [512, 768, 1024] {
+            let params = BuildParams {
+                overlap: Vector3::new(ov, ov, 0.5),
+                margin: Some(mg),
+                ..BuildParams::default()
+            };
+            let half = Tiling::new(&params).domain([0, 0, 0]).half;
+            let centre = (case.lo + case.hi) / 2.0;
+            let edge = centre + Vector3::new(2.5 + ov - (case.hi.x - case.lo.x) / 2.0, 0.0, 0.0);
+            let (mc, sc) = versus_exact(
+                &case,
+                &hyper,
+                Domain {
+                    center: centre,
+                    half,
+                },
+                m,
+            );
+            let (me, se) = versus_exact(&case, &hyper, Domain { center: edge, half }, m);
+            println!(
+                "| {ov} | {mg:.2} | {m} | {mc:.3} | {:.1} % | {me:.3} | {:.1} % |",
+                100.0 * sc,
+                100.0 * se
+            );
+        }
+    }
+}
+
+/// Writes survey inputs of about `MAGHT_SURVEY_SAMPLES` samples into
+/// `MAGHT_SURVEY_DIR` for timing the command line (see the results doc).
+#[test]
+#[ignore]
+fn report_write_survey() {
+    let (Ok(dir), Ok(n)) = (
+        std::env::var("MAGHT_SURVEY_DIR"),
+        std::env::var("MAGHT_SURVEY_SAMPLES"),
+    ) else {
+        println!("set MAGHT_SURVEY_DIR and MAGHT_SURVEY_SAMPLES");
+        return;
+    };
+    let n: f64 = n.parse().unwrap();
+    let size: f64 = std::env::var("MAGHT_SURVEY_SIZE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20.0);
+    // 100 Hz magnetometer; the walk's length sets the sample count.
+    let seconds = n / 100.0;
+    let s = survey(
+        21,
+        size,
+        (size * size / 10.0) as usize,
+        seconds,
+        100.0,
+        2f64.sqrt(),
+    );
+    let dir = Path::new(&dir);
+    std::fs::create_dir_all(dir).unwrap();
+    tum::write_tum(&dir.join("gt.tum"), &s.poses.poses).unwrap();
+    mag_csv::write_mag(&dir.join("mag.csv"), &s.mag).unwrap();
+    println!(
+        "wrote {} samples, {} poses to {}",
+        s.mag.len(),
+        s.poses.poses.len(),
+        dir.display()
+    );
+}
