@@ -468,6 +468,39 @@ fn lattice_is_bco_aligned_to_the_origin_with_std_column() {
         "{shared} of {}",
         part.len()
     );
+    // lattice_nodes over any box is exactly the brute-force set of global
+    // lattice nodes inside it (boxes with corners of either column parity).
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    for _ in 0..20 {
+        let lo = Vector3::new(
+            rng.random_range(-3.0..3.0),
+            rng.random_range(-3.0..3.0),
+            rng.random_range(-1.0..1.0),
+        );
+        let hi = lo
+            + Vector3::new(
+                rng.random_range(0.2..3.0),
+                rng.random_range(0.2..3.0),
+                rng.random_range(0.2..2.0),
+            );
+        let got: Vec<[i64; 3]> = lattice_nodes(lo, hi, lambda)
+            .into_iter()
+            .map(|(k, _)| k)
+            .collect();
+        let mut want = Vec::new();
+        for i in -20..20i64 {
+            for j in -20..20i64 {
+                for k in -20..20i64 {
+                    let shift = if (i + j).rem_euclid(2) == 1 { 0.5 } else { 0.0 };
+                    let q = Vector3::new(i as f64, j as f64, k as f64 + shift) * lambda;
+                    if (0..3).all(|d| q[d] >= lo[d] && q[d] <= hi[d]) {
+                        want.push([i, j, k]);
+                    }
+                }
+            }
+        }
+        assert_eq!(got, want, "box {lo:?} – {hi:?}");
+    }
     // lattice_nodes agrees with itself on overlapping boxes of odd corners.
     let a = lattice_nodes(
         Vector3::new(-1.3, 0.7, -0.2),
