@@ -57,10 +57,7 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     let localizer = Localizer::new(&map, &params)?;
     // `gpu` fails here (exit code 1) when there is no usable adapter; `auto`
     // falls back to the CPU and says why.
-    let backend = maght::gpu::open_backend(args.backend, &localizer)?;
-    if let Some(notice) = &backend.notice {
-        ui.info(notice);
-    }
+    let backend = super::common::open_backend(args.backend, &localizer, ui)?;
     ui.info(format!(
         "map: {} nodes; recording: {} samples, {:.1} m of path, {n} windows; backend: {}",
         map.len(),

@@ -4,6 +4,7 @@ mod batch;
 mod common;
 mod eval;
 mod locate;
+mod map_build;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -30,6 +31,8 @@ enum Command {
     /// Score a results file against ground truth.
     #[command(allow_negative_numbers = true)]
     Eval(eval::EvalArgs),
+    /// Magnetic map tools (build a map from a mapping recording).
+    Map(map_build::MapArgs),
 }
 
 /// Runs the command line and maps errors to exit codes: 2 for bad input
@@ -41,6 +44,7 @@ pub fn main() -> ExitCode {
         Command::Locate(args) => locate::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Batch(args) => batch::run(args, &ui),
         Command::Eval(args) => eval::run(args, &ui).map(|()| ExitCode::SUCCESS),
+        Command::Map(args) => map_build::run(args, &ui).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

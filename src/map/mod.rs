@@ -8,7 +8,11 @@
 //! halves the vertical step at the same node count, giving the BCO lattice of
 //! parameters (λ√2, λ√2, λ).
 
+pub mod build;
+pub mod fit;
+pub mod gp;
 pub mod interp;
+pub mod survey;
 
 use nalgebra::Vector3;
 
