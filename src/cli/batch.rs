@@ -92,7 +92,7 @@ pub fn run(args: BatchArgs, ui: &Ui) -> Result<std::process::ExitCode> {
     };
     let summaries = run_batch(
         &localizer,
-        backend.as_ref(),
+        backend.localizer.as_ref(),
         &map,
         &args.map,
         &entries,
