@@ -2,9 +2,13 @@
 //! on the paper's BCO lattice, a walk recorded by odometry in frames offset
 //! by known random transforms; the localizer must recover each transform.
 
+mod common;
+
 use maght::eval::{EvalOptions, evaluate};
 use maght::fixtures::{oracle, random_transform};
+use maght::gpu::{GpuLocalizer, GpuOptions};
 use maght::io::results::ResultRow;
+use maght::localizer::BatchLocalizer;
 use maght::recording::Recording;
 use maght::transform::angle_diff;
 use maght::{Backend, Localizer, Params, WindowResult};
@@ -40,7 +44,12 @@ fn run(
         .collect();
     let results = match backend {
         Backend::Cpu => localizer.locate_batch(&windows),
-        other => panic!("backend {other:?} is not covered by this test file"),
+        Backend::Gpu => {
+            let gpu = common::gpu().expect("the GPU cases check for an adapter first");
+            let gpu = GpuLocalizer::with_gpu(&localizer, gpu, GpuOptions::default()).unwrap();
+            gpu.locate_batch(&windows).unwrap()
+        }
+        Backend::Auto => panic!("the oracle runs each backend explicitly"),
     };
     (results, truth, scenario)
 }
@@ -198,4 +207,20 @@ fn oracle_cpu() {
 #[test]
 fn oracle_plain_centroid_cpu() {
     case_plain_centroid(Backend::Cpu);
+}
+
+#[test]
+fn oracle_gpu() {
+    if common::gpu().is_none() {
+        return;
+    }
+    case(Backend::Gpu);
+}
+
+#[test]
+fn oracle_plain_centroid_gpu() {
+    if common::gpu().is_none() {
+        return;
+    }
+    case_plain_centroid(Backend::Gpu);
 }
