@@ -18,6 +18,9 @@
 //!   residuals (beyond the paper, which names it as future work);
 //! - [`localizer`]: all of the above for batches of windows.
 //!
+//! [`pf`] is the particle-filter baseline the paper compares MagHT against
+//! (Solin et al. 2016, section IV-C).
+//!
 //! File formats are in [`io`], evaluation in [`eval`].
 
 pub mod cluster;
@@ -31,6 +34,7 @@ pub mod layout;
 pub mod localizer;
 pub mod map;
 pub mod params;
+pub mod pf;
 pub mod recording;
 pub mod refine;
 pub mod sim;

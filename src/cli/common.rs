@@ -5,6 +5,7 @@ use anyhow::Result;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use maght::Params;
+use maght::pf::{Likelihood, PfParams};
 use nalgebra::{Quaternion, UnitQuaternion};
 use std::path::Path;
 
@@ -73,6 +74,69 @@ pub struct ParamArgs {
     /// Huber threshold of the refinement's robust loss (µT).
     #[arg(long, default_value_t = Params::default().huber)]
     pub huber: f64,
+}
+
+/// Which method localizes the windows.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// The Magnetic Hough Transform.
+    Maght,
+    /// The particle-filter baseline (Solin et al. 2016, paper section IV-C).
+    Pf,
+}
+
+/// The particle filter's flags (used with `--method pf`).
+#[derive(Args, Debug, Clone)]
+#[command(next_help_heading = "Particle filter (--method pf)")]
+pub struct PfArgs {
+    /// Number of particles (paper: 1600 or 6400).
+    #[arg(long, default_value_t = PfParams::default().particles)]
+    pub particles: usize,
+    /// Seed of the filter's random streams (window k uses stream k).
+    #[arg(long, default_value_t = PfParams::default().seed)]
+    pub seed: u64,
+    /// What the likelihood compares: the 3-D field rotated by the particle's
+    /// yaw, or the yaw-invariant features (|m_xy|, m_z).
+    #[arg(long, value_enum, default_value_t = PfParams::default().likelihood)]
+    pub pf_likelihood: Likelihood,
+    /// Measurement noise σ per field component (µT).
+    #[arg(long, default_value_t = PfParams::default().sigma)]
+    pub pf_sigma: f64,
+    /// Likelihood floor, as a residual in units of σ (outside the map too).
+    #[arg(long, default_value_t = PfParams::default().floor)]
+    pub pf_floor: f64,
+    /// Path length between measurement updates (m; rounded to λ steps).
+    #[arg(long, default_value_t = PfParams::default().update_step)]
+    pub pf_step: f64,
+    /// Position process noise (m per √m travelled).
+    #[arg(long, default_value_t = PfParams::default().pos_noise)]
+    pub pf_pos_noise: f64,
+    /// Yaw process noise (rad per √m travelled).
+    #[arg(long, default_value_t = PfParams::default().yaw_noise)]
+    pub pf_yaw_noise: f64,
+    /// Walking height in the map frame (m) [default: middle of the map's z range].
+    #[arg(long)]
+    pub pf_height: Option<f64>,
+}
+
+impl PfArgs {
+    /// The validated filter parameters.
+    pub fn params(&self) -> Result<PfParams> {
+        let p = PfParams {
+            particles: self.particles,
+            seed: self.seed,
+            likelihood: self.pf_likelihood,
+            sigma: self.pf_sigma,
+            floor: self.pf_floor,
+            update_step: self.pf_step,
+            pos_noise: self.pf_pos_noise,
+            yaw_noise: self.pf_yaw_noise,
+            height: self.pf_height,
+            ..PfParams::default()
+        };
+        p.validate()?;
+        Ok(p)
+    }
 }
 
 /// An on/off flag value.

@@ -3,7 +3,7 @@
 use super::common::{Ui, write_json};
 use anyhow::Result;
 use clap::Args;
-use maght::eval::{EvalOptions, evaluate};
+use maght::eval::{ErrorAt, EvalOptions, evaluate};
 use maght::io::{map_csv, results, tum};
 use std::path::PathBuf;
 
@@ -40,6 +40,11 @@ pub struct EvalArgs {
     /// A window is inside the map when this fraction of it is.
     #[arg(long, default_value_t = EvalOptions::default().inside_fraction)]
     pub inside_fraction: f64,
+    /// Where the translation error is measured: the window's odometry
+    /// centroid, or its last sample (how the paper scores the particle
+    /// filter; use it for `locate --method pf`).
+    #[arg(long, value_enum, default_value_t = ErrorAt::Centroid)]
+    pub error_at: ErrorAt,
 }
 
 /// Runs `maght eval`.
@@ -53,6 +58,7 @@ pub fn run(args: EvalArgs, ui: &Ui) -> Result<()> {
         max_yaw: args.max_yaw_deg.to_radians(),
         inside_radius: args.inside_radius,
         inside_fraction: args.inside_fraction,
+        at: args.error_at,
     };
     let (report, per_window) = evaluate(&rows, &odo, &gt, map.as_ref(), &options);
     if !ui.quiet {

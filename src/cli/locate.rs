@@ -1,11 +1,13 @@
 //! `maght locate`: every window of one recording against one map.
 
-use super::common::{ParamArgs, Ui, parse_quaternion, set_jobs};
+use super::common::{Method, ParamArgs, PfArgs, Ui, parse_quaternion, set_jobs};
 use anyhow::Result;
 use clap::Args;
 use maght::io::{mag_csv, map_csv, results, tum};
+use maght::pf::ParticleFilter;
 use maght::recording::Recording;
-use maght::{Backend, Localizer};
+use maght::trajectory::StampedPose;
+use maght::{Backend, Localizer, WindowResult};
 use nalgebra::UnitQuaternion;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -25,10 +27,15 @@ pub struct LocateArgs {
     /// Results CSV to write.
     #[arg(long)]
     pub out: PathBuf,
-    /// Also write found windows as TUM poses (first sample, in w) for evo.
+    /// Also write found windows as TUM poses in w for evo: the body at the
+    /// window's first sample (maght) or at its last sample (pf, where the
+    /// filter makes its estimate).
     #[arg(long)]
     pub tum_out: Option<PathBuf>,
-    /// Which implementation runs the localizer.
+    /// Which method localizes the windows.
+    #[arg(long, value_enum, default_value_t = Method::Maght)]
+    pub method: Method,
+    /// Which implementation runs the localizer (maght only).
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     pub backend: Backend,
     /// Fixed body-from-magnetometer rotation as qx,qy,qz,qw [default: identity].
@@ -39,12 +46,18 @@ pub struct LocateArgs {
     pub jobs: usize,
     #[command(flatten)]
     pub params: ParamArgs,
+    #[command(flatten)]
+    pub pf: PfArgs,
 }
 
 /// Runs `maght locate`.
 pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     set_jobs(args.jobs)?;
     let params = args.params.params()?;
+    if args.method == Method::Pf {
+        // Bad filter flags fail before any file is read.
+        args.pf.params()?;
+    }
     let start = Instant::now();
     let map = map_csv::read_map(&args.map)?;
     let odometry = tum::read_tum(&args.odometry)?;
@@ -52,6 +65,9 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     let body_from_mag = args.body_from_mag.unwrap_or_else(UnitQuaternion::identity);
     let recording = Recording::new(&odometry, &mag, &body_from_mag, params.lambda, &args.mag)?;
     let n = recording.require_windows(&params)?;
+    if args.method == Method::Pf {
+        return run_pf(&args, ui, &map, &odometry, &recording, &params, start);
+    }
     let localizer = Localizer::new(&map, &params)?;
     ui.info(format!(
         "map: {} nodes; recording: {} samples, {:.1} m of path, {n} windows; backend: {}",
@@ -93,4 +109,82 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
         args.out.display()
     ));
     Ok(())
+}
+
+/// `maght locate --method pf`: the particle filter on every window, with
+/// the same windows and outputs as MagHT.
+fn run_pf(
+    args: &LocateArgs,
+    ui: &Ui,
+    map: &maght::MagneticMap,
+    odometry: &maght::trajectory::Trajectory,
+    recording: &Recording,
+    params: &maght::Params,
+    start: Instant,
+) -> Result<()> {
+    let pf_params = args.pf.params()?;
+    let n = recording.window_count(params);
+    let filter = ParticleFilter::new(map, params, pf_params)?;
+    ui.info(format!(
+        "map: {} nodes ({:.0} m² at walking height {:.2} m); recording: {} samples, {:.1} m of \
+         path, {n} windows; particle filter: {} particles, {:?} likelihood, seed {}",
+        map.len(),
+        filter.prior_area(),
+        filter.height(),
+        recording.samples.len(),
+        recording.path_length(),
+        pf_params.particles,
+        pf_params.likelihood,
+        pf_params.seed,
+    ));
+    let t_locate = Instant::now();
+    let bar = ui.progress(n as u64, "pf");
+    // Chunks keep the progress bar moving; each window's random stream
+    // depends on its index only, so chunking changes nothing.
+    let mut windows = Vec::with_capacity(n);
+    for first in (0..n).step_by(64) {
+        let last = (first + 64).min(n);
+        windows.extend(filter.locate_range(recording, first..last));
+        bar.inc((last - first) as u64);
+    }
+    bar.finish_and_clear();
+    let locate_s = t_locate.elapsed().as_secs_f64();
+    let out: Vec<WindowResult> = windows.iter().map(|w| w.result).collect();
+    results::write_results(&args.out, &out)?;
+    if let Some(path) = &args.tum_out {
+        tum::write_tum(path, &poses_at_end(&out, odometry))?;
+    }
+    let found = out.iter().filter(|r| r.pose.is_some()).count();
+    let per_window_ms =
+        windows.iter().map(|w| w.elapsed.as_secs_f64()).sum::<f64>() * 1e3 / n.max(1) as f64;
+    let map_calls = windows.iter().map(|w| w.map_calls).sum::<usize>() as f64 / n.max(1) as f64;
+    ui.info(format!(
+        "found {found} of {n} windows; {per_window_ms:.3} ms/window on one thread \
+         ({map_calls:.0} map calls/window); localization {locate_s:.3} s on {} threads, \
+         total {:.3} s; wrote {}",
+        rayon::current_num_threads(),
+        start.elapsed().as_secs_f64(),
+        args.out.display()
+    ));
+    Ok(())
+}
+
+/// The body poses in `w` at each found window's last sample: `T_wa` applied
+/// to the odometry pose at `t_end`, where the filter's estimate is made.
+fn poses_at_end(
+    results: &[WindowResult],
+    odometry: &maght::trajectory::Trajectory,
+) -> Vec<StampedPose> {
+    results
+        .iter()
+        .filter_map(|r| {
+            let map_from_odom = r.pose?;
+            let body = odometry.interpolate(r.t_end)?;
+            Some(StampedPose {
+                t: r.t_end,
+                position: map_from_odom.apply(body.position),
+                rotation: map_from_odom.rotation() * body.rotation,
+            })
+        })
+        .collect()
 }

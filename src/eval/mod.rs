@@ -3,10 +3,13 @@
 //! The true `T_wa` of a window is the 4-DoF least-squares alignment of the
 //! window's odometry positions to the ground-truth positions at the same
 //! timestamps (the odometry poses inside `[t_start, t_end]`, plus both ends).
-//! Errors are measured at the window's barycentre: the translation error is
-//! `|T̂(c) − T(c)|` for the odometry centroid `c`, which is the translation
-//! error in the paper's re-centred frame and does not grow with the distance
-//! between the window and the odometry's arbitrary origin. A window is
+//! Errors are measured by default at the window's barycentre: the translation
+//! error is `|T̂(c) − T(c)|` for the odometry centroid `c`, which is the
+//! translation error in the paper's re-centred frame and does not grow with
+//! the distance between the window and the odometry's arbitrary origin.
+//! [`ErrorAt::End`] measures it at the odometry position of the window's last
+//! sample instead, where a filter makes its estimate (the paper scores its
+//! particle filter by the last sensor pose). A window is
 //! correct when that error is below 1 m and its yaw error below 12°;
 //! precision = correct / found and recall = correct / windows inside the map.
 
@@ -22,6 +25,20 @@ use serde::Serialize;
 
 pub use metrics::Stats;
 
+/// Where along the window the translation error is measured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ErrorAt {
+    /// At the odometry centroid of the window (MagHT's re-centred frame).
+    #[default]
+    Centroid,
+    /// At the odometry position of the window's last sample (`t_end`): the
+    /// error of the last sensor position, as the paper scores its particle
+    /// filter. With drift-free odometry this is the distance to the
+    /// ground-truth position at `t_end`.
+    End,
+}
+
 /// Thresholds and the definition of "inside the map".
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct EvalOptions {
@@ -35,6 +52,8 @@ pub struct EvalOptions {
     /// A window is inside the map when at least this fraction of its
     /// ground-truth positions is covered.
     pub inside_fraction: f64,
+    /// Where the translation error is measured.
+    pub at: ErrorAt,
 }
 
 impl Default for EvalOptions {
@@ -44,6 +63,7 @@ impl Default for EvalOptions {
             max_yaw: 12f64.to_radians(),
             inside_radius: 1.0,
             inside_fraction: 0.5,
+            at: ErrorAt::Centroid,
         }
     }
 }
@@ -61,7 +81,8 @@ pub struct WindowEval {
     pub inside: bool,
     /// Whether the reported pose is correct.
     pub correct: bool,
-    /// Translation error at the window barycentre (m), when found.
+    /// Translation error at the point [`EvalOptions::at`] names (m), when
+    /// found.
     pub translation_error: Option<f64>,
     /// Absolute yaw error (rad), when found.
     pub yaw_error: Option<f64>,
@@ -155,7 +176,16 @@ pub fn evaluate(
     let evals: Vec<WindowEval> = results
         .iter()
         .map(|r| {
-            let truth = true_transform(odometry, ground_truth, r.t_start, r.t_end);
+            // The point the error is measured at rides along with the truth;
+            // a window whose last sample the odometry does not cover cannot
+            // be scored at its end.
+            let truth =
+                true_transform(odometry, ground_truth, r.t_start, r.t_end).and_then(|(t, c)| {
+                    match options.at {
+                        ErrorAt::Centroid => Some((t, c)),
+                        ErrorAt::End => odometry.interpolate(r.t_end).map(|p| (t, p.position)),
+                    }
+                });
             let inside = match (&tree, &truth) {
                 (_, None) => false,
                 (None, Some(_)) => true,
@@ -269,5 +299,75 @@ impl EvalReport {
             ));
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trajectory::StampedPose;
+    use nalgebra::UnitQuaternion;
+
+    /// A straight 10 m walk along x over 10 s, odometry = ground truth.
+    fn line() -> Trajectory {
+        Trajectory::new(
+            (0..=100)
+                .map(|i| StampedPose {
+                    t: i as f64 * 0.1,
+                    position: Vector3::new(i as f64 * 0.1, 0.0, 1.0),
+                    rotation: UnitQuaternion::identity(),
+                })
+                .collect(),
+        )
+    }
+
+    #[test]
+    fn error_at_end_measures_the_last_sample() {
+        let odo = line();
+        // An estimate exact at the walk's end (10, 0, 1) but turned by δ
+        // about it: T̂(p) = Rz(δ)(p − e) + e.
+        let delta = 4f64.to_radians();
+        let end = Vector3::new(10.0, 0.0, 1.0);
+        let turn = GravityTransform::new(0.0, 0.0, 0.0, delta);
+        let t = end - turn.rotate(end);
+        let est = GravityTransform::new(t.x, t.y, t.z, delta);
+        let rows = [ResultRow {
+            window: 0,
+            t_start: 0.0,
+            t_end: 10.0,
+            pose: Some(est),
+        }];
+        let error = |at| {
+            let options = EvalOptions {
+                at,
+                ..EvalOptions::default()
+            };
+            let (_, evals) = evaluate(&rows, &odo, &odo, None, &options);
+            (
+                evals[0].translation_error.unwrap(),
+                evals[0].yaw_error.unwrap(),
+            )
+        };
+        let (centroid, yaw_c) = error(ErrorAt::Centroid);
+        let (at_end, yaw_e) = error(ErrorAt::End);
+        // The centroid (5, 0, 1) is 5 m from the pivot: a chord of 2·5·sin(δ/2).
+        assert!(
+            (centroid - 10.0 * (delta / 2.0).sin()).abs() < 1e-9,
+            "{centroid}"
+        );
+        assert!(at_end < 1e-9, "{at_end}");
+        // The yaw error does not depend on where the translation is measured.
+        assert!((yaw_c - delta).abs() < 1e-12 && (yaw_e - delta).abs() < 1e-12);
+        // Past the odometry's end the last sample cannot be placed: not scored.
+        let late = [ResultRow {
+            t_end: 12.0,
+            ..rows[0]
+        }];
+        let options = EvalOptions {
+            at: ErrorAt::End,
+            ..EvalOptions::default()
+        };
+        let (report, evals) = evaluate(&late, &odo, &odo, None, &options);
+        assert!(!evals[0].has_truth && report.evaluated == 0);
     }
 }

@@ -15,6 +15,7 @@
 //! arbitrary points many times.
 
 use crate::map::MagneticMap;
+use crate::map::grid::NodeGrid;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use rayon::prelude::*;
@@ -34,6 +35,9 @@ pub struct FieldSample {
 /// Local harmonic field models at every node of a map.
 pub struct FieldInterpolator {
     tree: ImmutableKdTree<f64, 3>,
+    /// Answers most nearest-node queries several times faster than the
+    /// tree; the tree serves the rest (edges, outside, sparse maps).
+    grid: Option<NodeGrid>,
     positions: Vec<Vector3<f64>>,
     coefficients: Vec<[f64; K]>,
     /// Queries farther than this from every node get no field (m).
@@ -188,6 +192,7 @@ impl FieldInterpolator {
             .collect();
         FieldInterpolator {
             tree,
+            grid: NodeGrid::new(&map.positions, lambda),
             positions: map.positions.clone(),
             coefficients,
             max_distance: 1.5 * lambda,
@@ -197,26 +202,48 @@ impl FieldInterpolator {
     /// The field and its Jacobian at `p`, from the model of the nearest
     /// node; `None` outside the map.
     pub fn sample(&self, p: &Vector3<f64>) -> Option<FieldSample> {
-        let nearest = self
-            .tree
-            .query(&[p.x, p.y, p.z])
-            .nearest_one::<SquaredEuclidean<f64>>()
-            .execute();
-        if nearest.distance > self.max_distance * self.max_distance {
-            return None;
-        }
-        let i = nearest.item as usize;
-        let d = p - self.positions[i];
-        let c = SVector::<f64, K>::from_column_slice(&self.coefficients[i]);
+        let (d, c) = self.local(p)?;
         let field = basis(&d) * c;
         let [dx, dy, dz] = basis_derivatives(&d);
         let jacobian = Matrix3::from_columns(&[dx * c, dy * c, dz * c]);
         Some(FieldSample { field, jacobian })
     }
 
-    /// The field at `p`, or `None` outside the map.
+    /// The field at `p`, or `None` outside the map. The same value as
+    /// [`FieldInterpolator::sample`]'s field, without the Jacobian: the
+    /// particle filter calls this once per particle and step, so it skips
+    /// the derivative terms it does not use.
     pub fn field(&self, p: &Vector3<f64>) -> Option<Vector3<f64>> {
-        self.sample(p).map(|s| s.field)
+        let (d, c) = self.local(p)?;
+        Some(basis(&d) * c)
+    }
+
+    /// The offset from the nearest node and that node's coefficients, or
+    /// `None` when the nearest node is too far.
+    fn local(&self, p: &Vector3<f64>) -> Option<(Vector3<f64>, SVector<f64, K>)> {
+        // A grid hit lies within λ, inside `max_distance` (1.5 λ).
+        let i = match self.grid.as_ref().map(|g| (g.nearest(p), g)) {
+            Some((Some(i), _)) => i,
+            // Far from the map's box: no node can be near (the particle
+            // filter's stray particles), no tree query needed.
+            Some((None, g)) if g.beyond(p, self.max_distance) => return None,
+            _ => {
+                let nearest = self
+                    .tree
+                    .query(&[p.x, p.y, p.z])
+                    .nearest_one::<SquaredEuclidean<f64>>()
+                    .execute();
+                if nearest.distance > self.max_distance * self.max_distance {
+                    return None;
+                }
+                nearest.item as usize
+            }
+        };
+        let d = p - self.positions[i];
+        Some((
+            d,
+            SVector::<f64, K>::from_column_slice(&self.coefficients[i]),
+        ))
     }
 }
 

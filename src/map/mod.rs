@@ -8,6 +8,7 @@
 //! halves the vertical step at the same node count, giving the BCO lattice of
 //! parameters (λ√2, λ√2, λ).
 
+mod grid;
 pub mod interp;
 
 use nalgebra::Vector3;
