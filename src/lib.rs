@@ -19,6 +19,9 @@
 //! - [`localizer`]: all of the above for batches of windows;
 //! - [`gpu`]: the same batch on a GPU (wgpu compute shaders), with equal results.
 //!
+//! [`pf`] is the particle-filter baseline the paper compares MagHT against
+//! (Solin et al. 2016, section IV-C).
+//!
 //! File formats are in [`io`], evaluation in [`eval`].
 
 pub mod batch;
@@ -34,6 +37,7 @@ pub mod layout;
 pub mod localizer;
 pub mod map;
 pub mod params;
+pub mod pf;
 pub mod recording;
 pub mod refine;
 pub mod sim;

@@ -11,6 +11,7 @@
 pub mod build;
 pub mod fit;
 pub mod gp;
+mod grid;
 pub mod interp;
 pub mod survey;
 
