@@ -38,6 +38,7 @@ pub mod localizer;
 pub mod map;
 pub mod params;
 pub mod pf;
+pub mod plot;
 pub mod recording;
 pub mod refine;
 pub mod sim;
