@@ -16,7 +16,8 @@
 //! - [`estimate`]: the centroid of the largest cluster;
 //! - [`localizer`]: all of the above for batches of windows.
 //!
-//! File formats are in [`io`], evaluation in [`eval`].
+//! File formats are in [`io`], evaluation in [`eval`], simulated buildings,
+//! maps and recordings with ground truth in [`sim`].
 
 pub mod cluster;
 pub mod error;

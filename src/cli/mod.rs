@@ -3,6 +3,7 @@
 mod eval;
 mod locate;
 mod common;
+mod simulate;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -24,6 +25,8 @@ enum Command {
     Locate(locate::LocateArgs),
     /// Score a results file against ground truth.
     Eval(eval::EvalArgs),
+    /// Simulate a building: its map, a survey and a query recording with ground truth.
+    Simulate(simulate::SimulateArgs),
 }
 
 /// Runs the command line and maps errors to exit codes: 2 for bad input
@@ -34,6 +37,7 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Locate(args) => locate::run(args, &ui),
         Command::Eval(args) => eval::run(args, &ui),
+        Command::Simulate(args) => simulate::run(args, &ui),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,3 +1,653 @@
-//! Simulation of magnetic fields, buildings and recordings with ground truth.
+//! Simulation of buildings, their magnetic fields, and recordings with
+//! ground truth: the data MagHT is evaluated on, made to order.
+//!
+//! [`simulate`] builds a [`scene::Scene`] (geometry and magnetised steel),
+//! and from it:
+//!
+//! - the **map**: the paper's BCO lattice (λ = 0.5 by default, origin at
+//!   (0, 0, 0)) over the surveyed walkable volume: nodes inside the
+//!   mapped zones' corridors, rooms, halls and stairs, 15 cm or more from
+//!   their walls, at heights [`scene::MAP_BAND`] (0.75–2 m) above the
+//!   ground (the survey passes within 0.6–0.8 m of the median node, within
+//!   1.4 m of 90 % of them and 2.5 m of all); the field there plus map
+//!   errors: a registration error (the field of places displaced by a
+//!   smooth random 8 cm per axis, as a map built from a survey with
+//!   imperfect poses holds; it grows with the field's gradient), a smooth
+//!   error (random plane waves of 3–12 m wavelength, σ 0.5 µT per axis,
+//!   like the slowly varying error of a Gaussian-process map) and a white
+//!   one (σ 0.3 µT per axis);
+//! - the **survey** (`mapping/`): a dense walk over the mapped area (every
+//!   walkway there and back weaving ±0.55 m across it, or the atrium's
+//!   lawnmower, the sensor height sweeping 1.3–1.9 m) with true poses in
+//!   `w` and body-frame magnetometer samples, the input of a map builder;
+//! - the **query**: a walk with a head-mounted sensor (see [`walk`]), as
+//!   drifting odometry in a random gravity frame `a` (see [`odometry`]),
+//!   body-frame magnetometer samples (white noise σ 0.4 µT per axis, a
+//!   constant hard-iron residual bias of σ 0.3 µT per axis plus a slow
+//!   random walk, a 0.5 % soft-iron residual), and the true poses in `w`;
+//! - metadata: the true `T_wa` at the start, the drift drawn, counts,
+//!   bounds, floors, source inventory, the measured error of the fast
+//!   field evaluation, and the objects the `changed` mode moved.
+//!
+//! Everything is deterministic in `(scene, seed, options)`: seeded ChaCha
+//! streams, ordered containers, and parallel field evaluation whose result
+//! does not depend on the number of threads; [`Simulation::write`] writes
+//! byte-identical files for identical inputs.
+//!
+//! ```no_run
+//! use maght::sim::{SimOptions, scene::SceneKind, simulate};
+//! let sim = simulate(&SimOptions::new(SceneKind::Corridor, 7))?;
+//! sim.write(std::path::Path::new("out/corridor-7"))?;
+//! # Ok::<(), maght::Error>(())
+//! ```
 
+pub mod building;
 pub mod field;
+pub mod odometry;
+mod random;
+pub mod scene;
+pub mod walk;
+
+use crate::error::{Error, Result};
+use crate::io::{mag_csv, map_csv, tum};
+use crate::map::MagneticMap;
+use crate::recording::MagSample;
+use crate::trajectory::{StampedPose, Trajectory};
+use crate::transform::GravityTransform;
+use field::SourceField;
+use nalgebra::Vector3;
+use odometry::{DriftParams, DriftRealisation};
+use rand_chacha::ChaCha8Rng;
+use random::{Stream, normal3, rng, uniform};
+use scene::{Change, Mode, Scene, SceneKind};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+use std::path::Path;
+use walk::Walk;
+
+/// Magnetometer noise model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SensorParams {
+    /// White noise (µT per axis, per sample).
+    pub noise: f64,
+    /// Constant bias, drawn once per recording (µT per axis, σ): the
+    /// residual of a hard-iron calibration.
+    pub bias: f64,
+    /// Bias random walk (µT per axis per √s): temperature drift.
+    pub bias_drift: f64,
+    /// Residual soft-iron error: σ of the entries of the symmetric matrix
+    /// `E` in `(I + E)·B` (fraction), drawn once per recording. A spherical
+    /// calibration leaves 0.5–1 %, i.e. 0.2–0.5 µT that turn with the head.
+    pub soft_iron: f64,
+}
+
+impl Default for SensorParams {
+    fn default() -> Self {
+        Self {
+            noise: 0.4,
+            bias: 0.3,
+            bias_drift: 0.005,
+            soft_iron: 0.005,
+        }
+    }
+}
+
+/// What to simulate.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SimOptions {
+    /// The building.
+    pub scene: SceneKind,
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// What the query meets.
+    pub mode: Mode,
+    /// Query duration (s); `None`: the scene's default
+    /// ([`SceneKind::default_duration`]).
+    pub duration: Option<f64>,
+    /// Magnetometer rate (Hz).
+    pub rate: f64,
+    /// Odometry and ground-truth pose rate (Hz): a VIO's camera rate.
+    pub odometry_rate: f64,
+    /// Map lattice step λ (m).
+    pub lambda: f64,
+    /// Smooth map error (µT per axis, σ).
+    pub map_noise_smooth: f64,
+    /// White map error (µT per axis, σ).
+    pub map_noise_white: f64,
+    /// Registration error of the map (m per axis, σ): the map holds the
+    /// field at `p + e(p)` for a smooth random displacement `e` of 5–20 m
+    /// wavelength, as a map built from a survey with imperfect poses does.
+    pub map_position_error: f64,
+    /// Magnetometer noise of both recordings.
+    pub sensor: SensorParams,
+    /// Odometry drift of the query.
+    pub drift: DriftParams,
+    /// Whether to simulate the survey walk (the map does not need it).
+    pub mapping: bool,
+}
+
+impl SimOptions {
+    /// The defaults for `scene` and `seed`: normal mode, default duration,
+    /// magnetometer at 100 Hz, poses at 30 Hz, λ = 0.5, survey included.
+    pub fn new(scene: SceneKind, seed: u64) -> Self {
+        Self {
+            scene,
+            seed,
+            mode: Mode::Normal,
+            duration: None,
+            rate: 100.0,
+            odometry_rate: 30.0,
+            lambda: 0.5,
+            map_noise_smooth: 0.5,
+            map_noise_white: 0.3,
+            map_position_error: 0.08,
+            sensor: SensorParams::default(),
+            drift: DriftParams::default(),
+            mapping: true,
+        }
+    }
+
+    /// Checks the options' ranges; the error names the option.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::Param(format!(
+                    "--{name} must be a positive number, got {v}"
+                )))
+            }
+        };
+        let non_negative = |name: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(Error::Param(format!(
+                    "--{name} must be a non-negative number, got {v}"
+                )))
+            }
+        };
+        if let Some(d) = self.duration {
+            positive("duration", d)?;
+        }
+        positive("rate", self.rate)?;
+        positive("odometry-rate", self.odometry_rate)?;
+        positive("lambda", self.lambda)?;
+        if self.lambda < 0.1 {
+            return Err(Error::Param(format!(
+                "--lambda must be at least 0.1 m (the map would have millions of nodes), got {}",
+                self.lambda
+            )));
+        }
+        non_negative("map-noise", self.map_noise_smooth)?;
+        non_negative("map-white-noise", self.map_noise_white)?;
+        non_negative("map-position-error", self.map_position_error)?;
+        non_negative("sensor-noise", self.sensor.noise)?;
+        non_negative("sensor-bias", self.sensor.bias)?;
+        non_negative("sensor-bias-drift", self.sensor.bias_drift)?;
+        non_negative("soft-iron", self.sensor.soft_iron)?;
+        let d = &self.drift;
+        for (name, v) in [
+            ("yaw-random-walk", d.yaw_random_walk_deg),
+            ("scale-random-walk", d.scale_random_walk),
+            ("vertical-random-walk", d.vertical_random_walk),
+            ("position-noise", d.position_noise),
+            ("attitude-noise", d.attitude_noise_deg),
+        ] {
+            non_negative(name, v)?;
+        }
+        if let Some(e) = d.scale_error
+            && !(e.is_finite() && e.abs() < 0.5)
+        {
+            return Err(Error::Param(format!(
+                "--scale-error must be within ±0.5, got {e}"
+            )));
+        }
+        if let Some(r) = d.yaw_rate_deg_per_min
+            && !r.is_finite()
+        {
+            return Err(Error::Param(format!(
+                "--yaw-drift must be a finite number, got {r}"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// The survey: true body poses in `w` and body-frame magnetometer samples.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MappingRecording {
+    /// Body poses in `w`.
+    pub ground_truth: Trajectory,
+    /// Body-frame magnetometer samples (µT).
+    pub mag: Vec<MagSample>,
+}
+
+/// The query recording and its truth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QueryRecording {
+    /// Body poses in the odometry frame `a`, with drift.
+    pub odometry: Trajectory,
+    /// Body-frame magnetometer samples (µT).
+    pub mag: Vec<MagSample>,
+    /// True body poses in `w`, at the odometry's timestamps.
+    pub ground_truth: Trajectory,
+    /// The true `T_wa` at the start of the recording (drift makes it
+    /// change slowly afterwards; evaluation aligns each window instead).
+    pub map_from_odom_at_start: GravityTransform,
+}
+
+/// A walk's size.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct WalkSummary {
+    /// Duration (s).
+    pub duration: f64,
+    /// Plan path length (m).
+    pub path_length: f64,
+    /// 3-D path length of the sensor (m), head motion included.
+    pub sensor_path_length: f64,
+    /// Pose count.
+    pub poses: usize,
+    /// Magnetometer sample count.
+    pub samples: usize,
+}
+
+/// One storey in the metadata.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FloorInfo {
+    /// Storey index, from 0.
+    pub index: usize,
+    /// Floor level (m).
+    pub z: f64,
+    /// Whether the map has nodes on this storey.
+    pub mapped: bool,
+    /// Whether the query walks on it.
+    pub queried: bool,
+}
+
+/// The map's geometry in the metadata.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MapInfo {
+    /// Node count.
+    pub nodes: usize,
+    /// Lattice step λ (m).
+    pub lambda: f64,
+    /// Lattice origin (m): node `(i, j, k)` is at
+    /// `origin + λ·(i, j, k + ½·((i + j) mod 2))`.
+    pub lattice_origin: [f64; 3],
+    /// Heights above the ground covered (m).
+    pub height_band: [f64; 2],
+    /// Distance kept to walls (m).
+    pub inset: f64,
+    /// Node bounding box, smallest corner (m).
+    pub bounds_min: [f64; 3],
+    /// Node bounding box, largest corner (m).
+    pub bounds_max: [f64; 3],
+    /// Zones mapped.
+    pub zones: Vec<u32>,
+    /// Map noise: smooth part σ (µT per axis).
+    pub noise_smooth: f64,
+    /// Map noise: white part σ (µT per axis).
+    pub noise_white: f64,
+    /// Registration error σ (m per axis).
+    pub position_error: f64,
+}
+
+/// The field model in the metadata.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FieldInfo {
+    /// Earth's field (µT).
+    pub earth: [f64; 3],
+    /// Sources within this distance of a cell are summed exactly, farther
+    /// ones through the cell's far-field expansion (m).
+    pub near_radius: f64,
+    /// RMS error of the fast evaluation against the exact sum over all
+    /// sources (µT), measured at 64 map nodes.
+    pub evaluation_error_rms: f64,
+    /// Largest error at those nodes (µT).
+    pub evaluation_error_max: f64,
+    /// Sources of each kind (bars count their pieces).
+    pub sources: BTreeMap<&'static str, usize>,
+    /// Median anomaly |B − B_earth| at the map nodes (µT).
+    pub anomaly_median: f64,
+    /// 90th percentile of the anomaly at the map nodes (µT).
+    pub anomaly_p90: f64,
+}
+
+/// The sensor noise as drawn, in the metadata.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SensorInfo {
+    /// The model.
+    pub params: SensorParams,
+    /// The query's initial bias (µT, body frame).
+    pub query_bias: [f64; 3],
+}
+
+/// Everything `scene.json` says.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Metadata {
+    /// Scene name.
+    pub scene: &'static str,
+    /// Seed.
+    pub seed: u64,
+    /// Mode.
+    pub mode: Mode,
+    /// maght version that wrote it.
+    pub version: &'static str,
+    /// The options.
+    pub options: SimOptions,
+    /// The true `T_wa` of the odometry frame at the start.
+    pub map_from_odom_at_start: GravityTransform,
+    /// The odometry drift drawn and its measured RPE.
+    pub drift: DriftRealisation,
+    /// The query walk.
+    pub query: WalkSummary,
+    /// The survey walk.
+    pub mapping: WalkSummary,
+    /// The map.
+    pub map: MapInfo,
+    /// Storeys.
+    pub floors: Vec<FloorInfo>,
+    /// Zones the query walks.
+    pub query_zones: Vec<u32>,
+    /// The field model.
+    pub field: FieldInfo,
+    /// Magnetometer noise.
+    pub sensor: SensorInfo,
+    /// Objects moved or removed after the survey (`changed` mode).
+    pub changes: Vec<Change>,
+}
+
+/// A simulated map and recordings.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    /// The map (frame `w`).
+    pub map: MagneticMap,
+    /// The survey (empty when not simulated).
+    pub mapping: MappingRecording,
+    /// The query recording.
+    pub query: QueryRecording,
+    /// What `scene.json` holds.
+    pub metadata: Metadata,
+}
+
+impl Simulation {
+    /// Writes `dir/map.csv`, `dir/odo.tum`, `dir/mag.csv`, `dir/gt.tum`,
+    /// `dir/scene.json` and, with a survey, `dir/mapping/gt.tum` and
+    /// `dir/mapping/mag.csv` (each atomically), creating folders as needed.
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        map_csv::write_map(&dir.join("map.csv"), &self.map)?;
+        tum::write_tum(&dir.join("odo.tum"), &self.query.odometry.poses)?;
+        mag_csv::write_mag(&dir.join("mag.csv"), &self.query.mag)?;
+        tum::write_tum(&dir.join("gt.tum"), &self.query.ground_truth.poses)?;
+        if !self.mapping.mag.is_empty() {
+            let m = dir.join("mapping");
+            std::fs::create_dir_all(&m).map_err(|e| Error::io(&m, e))?;
+            tum::write_tum(&m.join("gt.tum"), &self.mapping.ground_truth.poses)?;
+            mag_csv::write_mag(&m.join("mag.csv"), &self.mapping.mag)?;
+        }
+        let path = dir.join("scene.json");
+        let text = serde_json::to_string_pretty(&self.metadata)
+            .map_err(|e| Error::Param(format!("cannot serialise the metadata: {e}")))?;
+        crate::io::write_atomic(&path, |w| {
+            w.write_all(text.as_bytes())
+                .and_then(|_| w.write_all(b"\n"))
+                .map_err(|e| Error::io(&path, e))
+        })
+    }
+}
+
+/// A smooth random vector field `Σ a_k cos(k_k·p + φ_k)` over 24 random
+/// plane waves with wavelengths in `wavelengths` (σ per axis as given): the
+/// smooth part of the map error, and the map's registration error.
+struct SmoothField {
+    waves: Vec<(Vector3<f64>, f64, Vector3<f64>)>,
+}
+
+impl SmoothField {
+    fn new(rng: &mut ChaCha8Rng, sigma: f64, wavelengths: (f64, f64)) -> Self {
+        let k = 24;
+        let waves = (0..k)
+            .map(|_| {
+                let dir = normal3(rng, 1.0).normalize();
+                let wavelength = uniform(rng, wavelengths.0, wavelengths.1);
+                // Each wave of amplitude a adds a²/2 of variance per axis.
+                let amp = normal3(rng, sigma * (2.0 / k as f64).sqrt());
+                (
+                    dir * (2.0 * PI / wavelength),
+                    uniform(rng, 0.0, 2.0 * PI),
+                    amp,
+                )
+            })
+            .collect();
+        Self { waves }
+    }
+
+    fn at(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.waves
+            .iter()
+            .map(|(k, phase, a)| a * (k.dot(p) + phase).cos())
+            .sum()
+    }
+}
+
+/// Body-frame magnetometer samples of `field` along `walk` at `rate` Hz,
+/// up to `t_end`, and the initial bias drawn.
+fn magnetometer(
+    walk: &Walk,
+    field: &SourceField,
+    rate: f64,
+    t_end: f64,
+    params: &SensorParams,
+    rng: &mut ChaCha8Rng,
+) -> (Vec<MagSample>, Vector3<f64>) {
+    let poses: Vec<StampedPose> = walk
+        .sample(rate)
+        .into_iter()
+        .filter(|p| p.t <= t_end)
+        .collect();
+    let positions: Vec<Vector3<f64>> = poses.iter().map(|p| p.position).collect();
+    let fields = field.field_at_many(&positions);
+    let bias0 = normal3(rng, params.bias);
+    let mut bias = bias0;
+    let e = nalgebra::Matrix3::from_fn(|_, _| random::normal(rng) * params.soft_iron);
+    let soft_iron = nalgebra::Matrix3::identity() + (e + e.transpose()) * 0.5;
+    let dt = 1.0 / rate;
+    let samples = poses
+        .iter()
+        .zip(fields)
+        .map(|(p, b)| {
+            bias += normal3(rng, params.bias_drift * dt.sqrt());
+            MagSample {
+                t: p.t,
+                field: soft_iron * (p.rotation.inverse() * b) + bias + normal3(rng, params.noise),
+            }
+        })
+        .collect();
+    (samples, bias0)
+}
+
+fn summary(walk: &Walk, poses: &Trajectory, samples: usize) -> WalkSummary {
+    WalkSummary {
+        duration: walk.duration(),
+        path_length: walk.length(),
+        sensor_path_length: poses
+            .poses
+            .windows(2)
+            .map(|w| (w[1].position - w[0].position).norm())
+            .sum(),
+        poses: poses.poses.len(),
+        samples,
+    }
+}
+
+fn percentile(values: &[f64], q: f64) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Simulates a map, a survey and a query recording (see the module
+/// documentation).
+pub fn simulate(options: &SimOptions) -> Result<Simulation> {
+    options.validate()?;
+    let scene = Scene::build(options.scene, options.seed);
+    let zones = scene.zones(options.mode).clone();
+    let (query_field, changes) = match options.mode {
+        Mode::Changed => scene.changed_field(),
+        Mode::Normal | Mode::Unmapped => (scene.field.clone(), Vec::new()),
+    };
+
+    // The map: the surveyed field at the lattice nodes, plus map noise.
+    let nodes = scene.map_nodes(&zones.mapped, options.lambda);
+    if nodes.is_empty() {
+        return Err(Error::Param(
+            "the scene's mapped zones hold no map node".into(),
+        ));
+    }
+    // A map is built from a survey whose poses are off by some centimetres
+    // (the paper's ground truth: within 10 cm), so it holds the field of
+    // slightly displaced places: an error that grows with the field's
+    // gradient, large next to columns and small in open space.
+    let mut noise_rng = rng(options.seed, Stream::MapNoise);
+    let smooth = SmoothField::new(&mut noise_rng, options.map_noise_smooth, (3.0, 12.0));
+    let shift = SmoothField::new(&mut noise_rng, options.map_position_error, (5.0, 20.0));
+    let surveyed: Vec<Vector3<f64>> = nodes.iter().map(|p| p + shift.at(p)).collect();
+    let true_fields = scene.field.field_at_many(&surveyed);
+    let map_fields: Vec<Vector3<f64>> = nodes
+        .iter()
+        .zip(&true_fields)
+        .map(|(p, b)| b + smooth.at(p) + normal3(&mut noise_rng, options.map_noise_white))
+        .collect();
+    let map = MagneticMap::new(nodes, map_fields);
+
+    // The survey.
+    let (mapping, mapping_summary) = if options.mapping {
+        let walk = scene.survey_walk(options.mode)?;
+        let gt = Trajectory::new(walk.sample(options.odometry_rate));
+        let t_end = gt.span().map_or(0.0, |s| s.1);
+        let mut sr = rng(options.seed, Stream::MappingSensor);
+        let (mag, _) = magnetometer(
+            &walk,
+            &scene.field,
+            options.rate,
+            t_end,
+            &options.sensor,
+            &mut sr,
+        );
+        let summary = summary(&walk, &gt, mag.len());
+        (
+            MappingRecording {
+                ground_truth: gt,
+                mag,
+            },
+            summary,
+        )
+    } else {
+        (MappingRecording::default(), WalkSummary::default())
+    };
+
+    // The query.
+    let duration = options.duration.unwrap_or(options.scene.default_duration());
+    let walk = scene.query_walk(options.mode, duration)?;
+    let ground_truth = Trajectory::new(walk.sample(options.odometry_rate));
+    let (odometry, map_from_odom, drift) =
+        odometry::odometry(&ground_truth, &options.drift, options.seed);
+    let t_end = ground_truth.span().map_or(0.0, |s| s.1);
+    let mut sr = rng(options.seed, Stream::QuerySensor);
+    let (mag, query_bias) = magnetometer(
+        &walk,
+        &query_field,
+        options.rate,
+        t_end,
+        &options.sensor,
+        &mut sr,
+    );
+    let query_summary = summary(&walk, &ground_truth, mag.len());
+
+    // Metadata.
+    let (lo, hi) = map.bounds().unwrap_or_default();
+    let stride = (map.len() / 64).max(1);
+    let (mut sq, mut worst, mut n) = (0.0, 0.0f64, 0);
+    for i in (0..map.len()).step_by(stride).take(64) {
+        let e = (scene.field.field_at_exact(&surveyed[i]) - true_fields[i]).norm();
+        sq += e * e;
+        worst = worst.max(e);
+        n += 1;
+    }
+    let earth = Vector3::from(scene::EARTH_FIELD);
+    let anomalies: Vec<f64> = true_fields.iter().map(|b| (b - earth).norm()).collect();
+    let building = &scene.building;
+    let on_floor = |zones: &[u32], f: usize| {
+        building.areas.iter().any(|a| {
+            a.floor == f && zones.contains(&a.zone) && matches!(a.ground, building::Ground::Flat(_))
+        })
+    };
+    let floors = building
+        .floors
+        .iter()
+        .enumerate()
+        .map(|(index, &z)| FloorInfo {
+            index,
+            z,
+            mapped: on_floor(&zones.mapped, index),
+            queried: on_floor(&zones.queried, index),
+        })
+        .collect();
+    let metadata = Metadata {
+        scene: options.scene.name(),
+        seed: options.seed,
+        mode: options.mode,
+        version: env!("CARGO_PKG_VERSION"),
+        options: *options,
+        map_from_odom_at_start: map_from_odom,
+        drift,
+        query: query_summary,
+        mapping: mapping_summary,
+        map: MapInfo {
+            nodes: map.len(),
+            lambda: options.lambda,
+            lattice_origin: [0.0; 3],
+            height_band: [scene::MAP_BAND.0, scene::MAP_BAND.1],
+            inset: scene::MAP_INSET,
+            bounds_min: lo.into(),
+            bounds_max: hi.into(),
+            zones: zones.mapped.clone(),
+            noise_smooth: options.map_noise_smooth,
+            noise_white: options.map_noise_white,
+            position_error: options.map_position_error,
+        },
+        floors,
+        query_zones: zones.queried.clone(),
+        field: FieldInfo {
+            earth: scene::EARTH_FIELD,
+            near_radius: scene.field.near_radius,
+            evaluation_error_rms: (sq / n.max(1) as f64).sqrt(),
+            evaluation_error_max: worst,
+            sources: scene.inventory.clone(),
+            anomaly_median: percentile(&anomalies, 0.5),
+            anomaly_p90: percentile(&anomalies, 0.9),
+        },
+        sensor: SensorInfo {
+            params: options.sensor,
+            query_bias: query_bias.into(),
+        },
+        changes,
+    };
+    Ok(Simulation {
+        map,
+        mapping,
+        query: QueryRecording {
+            odometry,
+            mag,
+            ground_truth,
+            map_from_odom_at_start: map_from_odom,
+        },
+        metadata,
+    })
+}
