@@ -22,7 +22,8 @@
 //! [`pf`] is the particle-filter baseline the paper compares MagHT against
 //! (Solin et al. 2016, section IV-C).
 //!
-//! File formats are in [`io`], evaluation in [`eval`].
+//! File formats are in [`io`], evaluation in [`eval`], simulated buildings,
+//! maps and recordings with ground truth in [`sim`].
 
 pub mod batch;
 pub mod cluster;

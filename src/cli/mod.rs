@@ -5,6 +5,7 @@ mod common;
 mod eval;
 mod locate;
 mod map_build;
+mod simulate;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -33,6 +34,9 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Magnetic map tools (build a map from a mapping recording).
     Map(map_build::MapArgs),
+    /// Simulate a building: its map, a survey and a query recording with ground truth.
+    #[command(allow_negative_numbers = true)]
+    Simulate(simulate::SimulateArgs),
 }
 
 /// Runs the command line and maps errors to exit codes: 2 for bad input
@@ -45,6 +49,7 @@ pub fn main() -> ExitCode {
         Command::Batch(args) => batch::run(args, &ui),
         Command::Eval(args) => eval::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Map(args) => map_build::run(args, &ui).map(|()| ExitCode::SUCCESS),
+        Command::Simulate(args) => simulate::run(args, &ui).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,
