@@ -30,6 +30,7 @@ pub mod cluster;
 pub mod error;
 pub mod estimate;
 pub mod eval;
+pub mod experiment;
 pub mod features;
 pub mod fixtures;
 pub mod gpu;

@@ -296,8 +296,8 @@ pub fn top_view(path: &Path, title: &str, view: &TopView) -> Result<()> {
     chart
         .draw_series(view.nodes.iter().map(|&(x, y, b)| {
             let u = if b1 > b0 { (b - b0) / (b1 - b0) } else { 0.5 };
-            let g = (230.0 - 170.0 * u) as u8;
-            Circle::new((x, y), 1, RGBColor(g, g, g).filled())
+            let g = (215.0 - 150.0 * u) as u8;
+            Circle::new((x, y), 2, RGBColor(g, g, g).filled())
         }))
         .map_err(|e| plot_err(path, e))?;
     for (name, pts, c) in &view.tracks {

@@ -1,7 +1,9 @@
 //! Subcommands of `maght`.
 
 mod batch;
+mod campaign;
 mod common;
+mod demo;
 mod eval;
 mod locate;
 mod map_build;
@@ -23,12 +25,17 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The whole pipeline on a built-in simulated building (no input files).
+    Demo(demo::DemoArgs),
     /// Localize every window of a recording in a magnetic map.
     #[command(allow_negative_numbers = true)]
     Locate(locate::LocateArgs),
     /// Localize many recordings (a manifest) against one map, resumably.
     #[command(allow_negative_numbers = true)]
     Batch(batch::BatchArgs),
+    /// The paper's experiments on simulated buildings: sweep window lengths and methods.
+    #[command(allow_negative_numbers = true)]
+    Campaign(campaign::CampaignArgs),
     /// Score a results file against ground truth.
     #[command(allow_negative_numbers = true)]
     Eval(eval::EvalArgs),
@@ -45,8 +52,10 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let ui = common::Ui { quiet: cli.quiet };
     let result = match cli.command {
+        Command::Demo(args) => demo::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Locate(args) => locate::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Batch(args) => batch::run(args, &ui),
+        Command::Campaign(args) => campaign::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Eval(args) => eval::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Map(args) => map_build::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Simulate(args) => simulate::run(args, &ui).map(|()| ExitCode::SUCCESS),

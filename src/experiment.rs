@@ -1,0 +1,445 @@
+//! Experiments on simulated buildings: the paper's evaluation, made
+//! repeatable. A [`Trial`] simulates a building ([`crate::sim`]); each
+//! [`Method`] localizes every window of its query recording at a given
+//! window length; [`crate::eval`] scores the results. `maght demo` and
+//! `maght campaign` are thin layers over this module.
+
+use crate::error::{Error, Result};
+use crate::eval::{ErrorAt, EvalOptions, EvalReport, WindowEval, evaluate};
+use crate::io::results::ResultRow;
+use crate::localizer::{Localizer, WindowResult};
+use crate::params::Params;
+use crate::pf::{ParticleFilter, PfParams};
+use crate::plot::{Scale, Series, cdf_chart, line_chart};
+use crate::recording::Recording;
+use crate::sim::scene::{Mode, SceneKind};
+use crate::sim::{SimOptions, Simulation, simulate};
+use nalgebra::UnitQuaternion;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::fmt;
+use std::path::Path;
+use std::str::FromStr;
+use std::time::Instant;
+
+/// A localization method under test.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Method {
+    /// MagHT with the refinement (the tool's default).
+    Maght,
+    /// The paper's MagHT: centroid of the largest cluster, no refinement.
+    MaghtPlain,
+    /// The bootstrap particle filter with this many particles.
+    Pf(usize),
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Method::Maght => write!(f, "maght"),
+            Method::MaghtPlain => write!(f, "maght-plain"),
+            Method::Pf(n) => write!(f, "pf{n}"),
+        }
+    }
+}
+
+impl FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "maght" => Ok(Method::Maght),
+            "maght-plain" => Ok(Method::MaghtPlain),
+            _ => s
+                .strip_prefix("pf")
+                .and_then(|n| n.parse::<usize>().ok())
+                .filter(|&n| n > 0)
+                .map(Method::Pf)
+                .ok_or_else(|| {
+                    format!("'{s}' is not a method: use maght, maght-plain or pfN (e.g. pf1600)")
+                }),
+        }
+    }
+}
+
+impl Method {
+    /// Where errors are measured: the paper scores the particle filter by
+    /// its last pose and MagHT by its transform, at the window's barycentre.
+    pub fn error_at(&self) -> ErrorAt {
+        match self {
+            Method::Pf(_) => ErrorAt::End,
+            _ => ErrorAt::Centroid,
+        }
+    }
+}
+
+/// One simulated building and recording.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Trial {
+    /// The building.
+    pub scene: SceneKind,
+    /// The simulation seed.
+    pub seed: u64,
+    /// What the query meets.
+    pub mode: Mode,
+    /// Query duration (s); `None` for the scene's default.
+    pub duration: Option<f64>,
+}
+
+impl Trial {
+    /// Simulates the trial (without the survey walk, which localization
+    /// does not need).
+    pub fn simulate(&self) -> Result<Simulation> {
+        let mut options = SimOptions::new(self.scene, self.seed);
+        options.mode = self.mode;
+        options.duration = self.duration;
+        options.mapping = false;
+        simulate(&options)
+    }
+}
+
+/// The outcome of one method at one window length on one trial.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Run {
+    /// The trial.
+    pub trial: Trial,
+    /// The method.
+    pub method: String,
+    /// Window length (m).
+    pub length: f64,
+    /// Recall, precision and errors.
+    pub report: EvalReport,
+    /// Mean time per window on one thread (ms).
+    pub ms_per_window: f64,
+    /// Translation errors of the correct windows (m), for CDFs.
+    #[serde(skip)]
+    pub translation_errors: Vec<f64>,
+    /// Yaw errors of the correct windows (degrees), for CDFs.
+    #[serde(skip)]
+    pub yaw_errors_deg: Vec<f64>,
+}
+
+/// Localizes every window of the simulation's query with `method`.
+///
+/// Timing: every window is localized on one thread, and the mean of the
+/// per-window times is reported, so MagHT and the particle filter are
+/// compared on equal terms whatever the number of cores; the windows are
+/// spread over all cores to finish sooner.
+pub fn localize(
+    sim: &Simulation,
+    method: Method,
+    params: &Params,
+) -> Result<(Vec<WindowResult>, f64)> {
+    let recording = Recording::new(
+        &sim.query.odometry,
+        &sim.query.mag,
+        &UnitQuaternion::identity(),
+        params.lambda,
+        Path::new("simulated query"),
+    )?;
+    let n = recording.window_count(params);
+    match method {
+        Method::Maght | Method::MaghtPlain => {
+            let params = Params {
+                refine: method == Method::Maght,
+                ..*params
+            };
+            let localizer = Localizer::new(&sim.map, &params)?;
+            let windows: Vec<_> = (0..n)
+                .into_par_iter()
+                .map(|k| localizer.prepare(&recording.window(k, &params)))
+                .collect();
+            let timed: Vec<(WindowResult, f64)> = windows
+                .par_iter()
+                .map(|w| {
+                    let t = Instant::now();
+                    let r = localizer.locate_one(w);
+                    (r, t.elapsed().as_secs_f64())
+                })
+                .collect();
+            let ms = 1e3 * timed.iter().map(|t| t.1).sum::<f64>() / n.max(1) as f64;
+            Ok((timed.into_iter().map(|t| t.0).collect(), ms))
+        }
+        Method::Pf(particles) => {
+            let pf = PfParams {
+                particles,
+                ..PfParams::default()
+            };
+            let filter = ParticleFilter::new(&sim.map, params, pf)?;
+            let windows = filter.locate_all(&recording);
+            let ms = 1e3 * windows.iter().map(|w| w.elapsed.as_secs_f64()).sum::<f64>()
+                / n.max(1) as f64;
+            Ok((windows.into_iter().map(|w| w.result).collect(), ms))
+        }
+    }
+}
+
+/// Scores results of `method` on the simulation.
+pub fn score(
+    sim: &Simulation,
+    results: &[WindowResult],
+    method: Method,
+) -> (EvalReport, Vec<WindowEval>) {
+    let rows: Vec<ResultRow> = results.iter().map(ResultRow::from).collect();
+    let options = EvalOptions {
+        at: method.error_at(),
+        ..EvalOptions::default()
+    };
+    evaluate(
+        &rows,
+        &sim.query.odometry,
+        &sim.query.ground_truth,
+        Some(&sim.map),
+        &options,
+    )
+}
+
+/// Runs `methods` at every window length on one simulated trial.
+pub fn run_trial(
+    trial: &Trial,
+    sim: &Simulation,
+    methods: &[Method],
+    lengths: &[f64],
+    params: &Params,
+) -> Result<Vec<Run>> {
+    let mut runs = Vec::new();
+    for &length in lengths {
+        let p = Params { length, ..*params };
+        p.validate()?;
+        for &method in methods {
+            let (results, ms) = localize(sim, method, &p)?;
+            let (report, evals) = score(sim, &results, method);
+            let correct: Vec<&WindowEval> = evals.iter().filter(|e| e.correct).collect();
+            runs.push(Run {
+                trial: *trial,
+                method: method.to_string(),
+                length,
+                translation_errors: correct.iter().filter_map(|e| e.translation_error).collect(),
+                yaw_errors_deg: correct
+                    .iter()
+                    .filter_map(|e| e.yaw_error.map(f64::to_degrees))
+                    .collect(),
+                report,
+                ms_per_window: ms,
+            });
+        }
+    }
+    Ok(runs)
+}
+
+/// Runs pooled over trials: the statistics of one (method, length) over
+/// all trials, counting windows, not averaging ratios.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Pooled {
+    /// The method.
+    pub method: String,
+    /// Window length (m).
+    pub length: f64,
+    /// Windows over all trials.
+    pub windows: usize,
+    /// Windows inside the map.
+    pub inside: usize,
+    /// Windows found.
+    pub found: usize,
+    /// Correct windows.
+    pub correct: usize,
+    /// correct / inside.
+    pub recall: f64,
+    /// correct / found.
+    pub precision: f64,
+    /// Found windows outside the map over all windows outside the map.
+    pub false_positive_rate_outside: Option<f64>,
+    /// Median translation error of the correct windows (m).
+    pub median_translation: f64,
+    /// Median yaw error of the correct windows (degrees).
+    pub median_yaw_deg: f64,
+    /// Mean time per window on one thread (ms).
+    pub ms_per_window: f64,
+}
+
+/// Pools runs by (method, length), in first-seen order.
+pub fn pool(runs: &[Run]) -> Vec<Pooled> {
+    let mut keys: Vec<(String, f64)> = Vec::new();
+    for r in runs {
+        if !keys.iter().any(|(m, l)| *m == r.method && *l == r.length) {
+            keys.push((r.method.clone(), r.length));
+        }
+    }
+    keys.into_iter()
+        .map(|(method, length)| {
+            let rs: Vec<&Run> = runs
+                .iter()
+                .filter(|r| r.method == method && r.length == length)
+                .collect();
+            let sum =
+                |f: &dyn Fn(&EvalReport) -> usize| rs.iter().map(|r| f(&r.report)).sum::<usize>();
+            let (windows, inside, found, correct) = (
+                sum(&|r| r.evaluated),
+                sum(&|r| r.inside),
+                sum(&|r| r.found),
+                sum(&|r| r.correct),
+            );
+            let outside = windows - inside;
+            let found_outside = sum(&|r| r.found_outside);
+            let median = |v: Vec<f64>| crate::eval::Stats::of(&v).median;
+            let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+            let n_windows: usize = rs.iter().map(|r| r.report.evaluated).sum();
+            Pooled {
+                method,
+                length,
+                windows,
+                inside,
+                found,
+                correct,
+                recall: ratio(correct, inside),
+                precision: ratio(correct, found),
+                false_positive_rate_outside: (outside > 0).then(|| ratio(found_outside, outside)),
+                median_translation: median(
+                    rs.iter()
+                        .flat_map(|r| r.translation_errors.iter().copied())
+                        .collect(),
+                ),
+                median_yaw_deg: median(
+                    rs.iter()
+                        .flat_map(|r| r.yaw_errors_deg.iter().copied())
+                        .collect(),
+                ),
+                ms_per_window: rs
+                    .iter()
+                    .map(|r| r.ms_per_window * r.report.evaluated as f64)
+                    .sum::<f64>()
+                    / n_windows.max(1) as f64,
+            }
+        })
+        .collect()
+}
+
+/// A markdown table of pooled results.
+pub fn markdown_table(pooled: &[Pooled]) -> String {
+    let mut s = String::from(
+        "| method | length (m) | windows | inside | found | recall | precision | FP rate outside | median error (m) | median yaw (°) | ms/window |\n\
+         | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+    );
+    for p in pooled {
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {:.3} | {:.3} | {} | {:.3} | {:.2} | {:.3} |\n",
+            p.method,
+            p.length,
+            p.windows,
+            p.inside,
+            p.found,
+            p.recall,
+            p.precision,
+            p.false_positive_rate_outside
+                .map_or("–".into(), |v| format!("{:.3}", v)),
+            p.median_translation,
+            p.median_yaw_deg,
+            p.ms_per_window
+        ));
+    }
+    s
+}
+
+/// Writes the paper-style figures of pooled results into `dir`: recall,
+/// precision, median error and runtime against window length, and the
+/// error CDF at each length of `cdf_length`.
+pub fn write_figures(
+    dir: &Path,
+    pooled: &[Pooled],
+    runs: &[Run],
+    cdf_length: Option<f64>,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let mut methods: Vec<String> = Vec::new();
+    for p in pooled {
+        if !methods.contains(&p.method) {
+            methods.push(p.method.clone());
+        }
+    }
+    let series = |f: &dyn Fn(&Pooled) -> f64| -> Vec<Series> {
+        methods
+            .iter()
+            .map(|m| Series {
+                name: m.clone(),
+                points: pooled
+                    .iter()
+                    .filter(|p| &p.method == m)
+                    .map(|p| (p.length, f(p)))
+                    .collect(),
+            })
+            .collect()
+    };
+    let lin = (Scale::Linear, Scale::Linear);
+    line_chart(
+        &dir.join("recall.png"),
+        "Recall",
+        "window length (m)",
+        "recall",
+        &series(&|p| p.recall),
+        lin,
+        Some((0.0, 1.02)),
+    )?;
+    line_chart(
+        &dir.join("precision.png"),
+        "Precision",
+        "window length (m)",
+        "precision",
+        &series(&|p| p.precision),
+        lin,
+        Some((0.0, 1.02)),
+    )?;
+    line_chart(
+        &dir.join("median_error.png"),
+        "Median translation error of correct windows",
+        "window length (m)",
+        "median error (m)",
+        &series(&|p| p.median_translation),
+        lin,
+        None,
+    )?;
+    line_chart(
+        &dir.join("runtime.png"),
+        "Runtime per window (one thread)",
+        "window length (m)",
+        "ms per window",
+        &series(&|p| p.ms_per_window.max(1e-4)),
+        (Scale::Linear, Scale::Log),
+        None,
+    )?;
+    if let Some(len) = cdf_length {
+        let data: Vec<(String, Vec<f64>)> = methods
+            .iter()
+            .map(|m| {
+                let v: Vec<f64> = runs
+                    .iter()
+                    .filter(|r| &r.method == m && r.length == len)
+                    .flat_map(|r| r.translation_errors.iter().copied())
+                    .collect();
+                (m.clone(), v)
+            })
+            .collect();
+        cdf_chart(
+            &dir.join("error_cdf.png"),
+            &format!("Translation error of correct windows, {len} m"),
+            "error (m)",
+            &data,
+        )?;
+        let data: Vec<(String, Vec<f64>)> = methods
+            .iter()
+            .map(|m| {
+                let v: Vec<f64> = runs
+                    .iter()
+                    .filter(|r| &r.method == m && r.length == len)
+                    .flat_map(|r| r.yaw_errors_deg.iter().copied())
+                    .collect();
+                (m.clone(), v)
+            })
+            .collect();
+        cdf_chart(
+            &dir.join("yaw_cdf.png"),
+            &format!("Yaw error of correct windows, {len} m"),
+            "error (°)",
+            &data,
+        )?;
+    }
+    Ok(())
+}
