@@ -26,7 +26,7 @@ pub struct SimulateArgs {
     /// changed after mapping.
     #[arg(long, value_enum, default_value_t = Mode::Normal)]
     pub mode: Mode,
-    /// Query duration (s) [default: corridor 900, atrium 250, offices 420].
+    /// Query duration (s) [default: corridor 900, atrium 210, offices 420].
     #[arg(long)]
     pub duration: Option<f64>,
     /// Magnetometer rate (Hz).

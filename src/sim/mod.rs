@@ -492,19 +492,20 @@ fn percentile(values: &[f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
-/// Simulates a map, a survey and a query recording (see the module
-/// documentation).
-pub fn simulate(options: &SimOptions) -> Result<Simulation> {
-    options.validate()?;
-    let scene = Scene::build(options.scene, options.seed);
-    let zones = scene.zones(options.mode).clone();
-    let (query_field, changes) = match options.mode {
-        Mode::Changed => scene.changed_field(),
-        Mode::Normal | Mode::Unmapped => (scene.field.clone(), Vec::new()),
-    };
+/// A map and what it was made of.
+struct SurveyedMap {
+    /// The map, errors included.
+    map: MagneticMap,
+    /// The places whose field each node holds (displaced by the
+    /// registration error).
+    places: Vec<Vector3<f64>>,
+    /// The true field at those places.
+    fields: Vec<Vector3<f64>>,
+}
 
-    // The map: the surveyed field at the lattice nodes, plus map noise.
-    let nodes = scene.map_nodes(&zones.mapped, options.lambda);
+/// The map of the `mapped` zones with its errors (module documentation).
+fn make_map(scene: &Scene, mapped: &[u32], options: &SimOptions) -> Result<SurveyedMap> {
+    let nodes = scene.map_nodes(mapped, options.lambda);
     if nodes.is_empty() {
         return Err(Error::Param(
             "the scene's mapped zones hold no map node".into(),
@@ -517,88 +518,107 @@ pub fn simulate(options: &SimOptions) -> Result<Simulation> {
     let mut noise_rng = rng(options.seed, Stream::MapNoise);
     let smooth = SmoothField::new(&mut noise_rng, options.map_noise_smooth, (3.0, 12.0));
     let shift = SmoothField::new(&mut noise_rng, options.map_position_error, (5.0, 20.0));
-    let surveyed: Vec<Vector3<f64>> = nodes.iter().map(|p| p + shift.at(p)).collect();
-    let true_fields = scene.field.field_at_many(&surveyed);
+    let places: Vec<Vector3<f64>> = nodes.iter().map(|p| p + shift.at(p)).collect();
+    let fields = scene.field.field_at_many(&places);
     let map_fields: Vec<Vector3<f64>> = nodes
         .iter()
-        .zip(&true_fields)
+        .zip(&fields)
         .map(|(p, b)| b + smooth.at(p) + normal3(&mut noise_rng, options.map_noise_white))
         .collect();
-    let map = MagneticMap::new(nodes, map_fields);
+    Ok(SurveyedMap {
+        map: MagneticMap::new(nodes, map_fields),
+        places,
+        fields,
+    })
+}
 
-    // The survey.
+/// Poses at the odometry rate and magnetometer samples of `field` along
+/// `walk`, with the sensor noise of `stream`; also the initial bias drawn.
+fn record(
+    walk: &Walk,
+    field: &SourceField,
+    options: &SimOptions,
+    stream: Stream,
+) -> (Trajectory, Vec<MagSample>, Vector3<f64>) {
+    let poses = Trajectory::new(walk.sample(options.odometry_rate));
+    let t_end = poses.span().map_or(0.0, |s| s.1);
+    let mut r = rng(options.seed, stream);
+    let (mag, bias) = magnetometer(walk, field, options.rate, t_end, &options.sensor, &mut r);
+    (poses, mag, bias)
+}
+
+/// The field's description for the metadata: the fast evaluation's error
+/// measured against the exact sum at (up to) 64 of the `points`, and
+/// statistics of the anomaly of `fields` (the field at `points`).
+fn field_info(scene: &Scene, points: &[Vector3<f64>], fields: &[Vector3<f64>]) -> FieldInfo {
+    let stride = (points.len() / 64).max(1);
+    let errors: Vec<f64> = (0..points.len())
+        .step_by(stride)
+        .take(64)
+        .map(|i| (scene.field.field_at_exact(&points[i]) - fields[i]).norm())
+        .collect();
+    let earth = Vector3::from(scene::EARTH_FIELD);
+    let anomalies: Vec<f64> = fields.iter().map(|b| (b - earth).norm()).collect();
+    FieldInfo {
+        earth: scene::EARTH_FIELD,
+        near_radius: scene.field.near_radius,
+        evaluation_error_rms: (errors.iter().map(|e| e * e).sum::<f64>()
+            / errors.len().max(1) as f64)
+            .sqrt(),
+        evaluation_error_max: errors.iter().fold(0.0, |a, &b| a.max(b)),
+        sources: scene.inventory.clone(),
+        anomaly_median: percentile(&anomalies, 0.5),
+        anomaly_p90: percentile(&anomalies, 0.9),
+    }
+}
+
+/// Simulates a map, a survey and a query recording (see the module
+/// documentation).
+pub fn simulate(options: &SimOptions) -> Result<Simulation> {
+    options.validate()?;
+    let scene = Scene::build(options.scene, options.seed);
+    let zones = scene.zones(options.mode).clone();
+    let (query_field, changes) = match options.mode {
+        Mode::Changed => scene.changed_field(),
+        Mode::Normal | Mode::Unmapped => (scene.field.clone(), Vec::new()),
+    };
+    let SurveyedMap {
+        map,
+        places,
+        fields,
+    } = make_map(&scene, &zones.mapped, options)?;
+
     let (mapping, mapping_summary) = if options.mapping {
         let walk = scene.survey_walk(options.mode)?;
-        let gt = Trajectory::new(walk.sample(options.odometry_rate));
-        let t_end = gt.span().map_or(0.0, |s| s.1);
-        let mut sr = rng(options.seed, Stream::MappingSensor);
-        let (mag, _) = magnetometer(
-            &walk,
-            &scene.field,
-            options.rate,
-            t_end,
-            &options.sensor,
-            &mut sr,
-        );
-        let summary = summary(&walk, &gt, mag.len());
-        (
-            MappingRecording {
-                ground_truth: gt,
-                mag,
-            },
-            summary,
-        )
+        let (ground_truth, mag, _) = record(&walk, &scene.field, options, Stream::MappingSensor);
+        let summary = summary(&walk, &ground_truth, mag.len());
+        (MappingRecording { ground_truth, mag }, summary)
     } else {
         (MappingRecording::default(), WalkSummary::default())
     };
 
-    // The query.
     let duration = options.duration.unwrap_or(options.scene.default_duration());
     let walk = scene.query_walk(options.mode, duration)?;
-    let ground_truth = Trajectory::new(walk.sample(options.odometry_rate));
+    let (ground_truth, mag, query_bias) = record(&walk, &query_field, options, Stream::QuerySensor);
     let (odometry, map_from_odom, drift) =
         odometry::odometry(&ground_truth, &options.drift, options.seed);
-    let t_end = ground_truth.span().map_or(0.0, |s| s.1);
-    let mut sr = rng(options.seed, Stream::QuerySensor);
-    let (mag, query_bias) = magnetometer(
-        &walk,
-        &query_field,
-        options.rate,
-        t_end,
-        &options.sensor,
-        &mut sr,
-    );
     let query_summary = summary(&walk, &ground_truth, mag.len());
 
-    // Metadata.
-    let (lo, hi) = map.bounds().unwrap_or_default();
-    let stride = (map.len() / 64).max(1);
-    let (mut sq, mut worst, mut n) = (0.0, 0.0f64, 0);
-    for i in (0..map.len()).step_by(stride).take(64) {
-        let e = (scene.field.field_at_exact(&surveyed[i]) - true_fields[i]).norm();
-        sq += e * e;
-        worst = worst.max(e);
-        n += 1;
-    }
-    let earth = Vector3::from(scene::EARTH_FIELD);
-    let anomalies: Vec<f64> = true_fields.iter().map(|b| (b - earth).norm()).collect();
     let building = &scene.building;
     let on_floor = |zones: &[u32], f: usize| {
         building.areas.iter().any(|a| {
             a.floor == f && zones.contains(&a.zone) && matches!(a.ground, building::Ground::Flat(_))
         })
     };
-    let floors = building
-        .floors
-        .iter()
-        .enumerate()
-        .map(|(index, &z)| FloorInfo {
+    let floors = (0..building.floors.len())
+        .map(|index| FloorInfo {
             index,
-            z,
+            z: building.floors[index],
             mapped: on_floor(&zones.mapped, index),
             queried: on_floor(&zones.queried, index),
         })
         .collect();
+    let (lo, hi) = map.bounds().unwrap_or_default();
     let metadata = Metadata {
         scene: options.scene.name(),
         seed: options.seed,
@@ -624,15 +644,7 @@ pub fn simulate(options: &SimOptions) -> Result<Simulation> {
         },
         floors,
         query_zones: zones.queried.clone(),
-        field: FieldInfo {
-            earth: scene::EARTH_FIELD,
-            near_radius: scene.field.near_radius,
-            evaluation_error_rms: (sq / n.max(1) as f64).sqrt(),
-            evaluation_error_max: worst,
-            sources: scene.inventory.clone(),
-            anomaly_median: percentile(&anomalies, 0.5),
-            anomaly_p90: percentile(&anomalies, 0.9),
-        },
+        field: field_info(&scene, &places, &fields),
         sensor: SensorInfo {
             params: options.sensor,
             query_bias: query_bias.into(),

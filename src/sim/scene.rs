@@ -13,7 +13,7 @@
 //!   with a 9 m ceiling and twelve 0.6 m columns over a car park, mapped by
 //!   a lawnmower survey along x (lanes 2.5 m apart); the query crosses the
 //!   lanes at 30–90°. A wing north of the hall (a corridor and four rooms)
-//!   is the unmapped area. ≈ 13 900 map nodes. Default query: 250 s,
+//!   is the unmapped area. ≈ 13 900 map nodes. Default query: 210 s,
 //!   ≈ 240 m (the paper's).
 //! - `offices`: two floors of 20 offices (3.8 × 5 m, with desks, cabinets,
 //!   radiators) on a 2 m central corridor, joined by a staircase; the query
@@ -141,7 +141,7 @@ impl SceneKind {
     pub fn default_duration(&self) -> f64 {
         match self {
             SceneKind::Corridor => 900.0,
-            SceneKind::Atrium => 250.0,
+            SceneKind::Atrium => 210.0,
             SceneKind::Offices => 420.0,
         }
     }
