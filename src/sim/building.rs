@@ -186,6 +186,17 @@ pub struct Building {
 }
 
 impl Building {
+    /// A building of `floors` storeys `storey_height` apart, from level 0,
+    /// with nothing walkable yet.
+    pub fn empty(floors: usize, storey_height: f64) -> Self {
+        Self {
+            floors: (0..floors).map(|f| f as f64 * storey_height).collect(),
+            storey_height,
+            areas: Vec::new(),
+            obstacles: Vec::new(),
+        }
+    }
+
     /// The ground height under `(x, y)` closest to `z_hint`, over all areas
     /// containing the point; `None` outside walkable space.
     pub fn ground_near(&self, x: f64, y: f64, z_hint: f64) -> Option<f64> {

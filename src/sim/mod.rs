@@ -168,18 +168,26 @@ impl SimOptions {
                 )))
             }
         };
+        // Upper bounds keep a typo from asking for gigabytes.
+        let within = |name: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(Error::Param(format!(
+                    "--{name} must be within [{lo}, {hi}], got {v}"
+                )))
+            }
+        };
         if let Some(d) = self.duration {
             positive("duration", d)?;
+            within("duration", d, 0.0, 36_000.0)?;
         }
         positive("rate", self.rate)?;
+        within("rate", self.rate, 0.0, 1000.0)?;
         positive("odometry-rate", self.odometry_rate)?;
-        positive("lambda", self.lambda)?;
-        if self.lambda < 0.1 {
-            return Err(Error::Param(format!(
-                "--lambda must be at least 0.1 m (the map would have millions of nodes), got {}",
-                self.lambda
-            )));
-        }
+        within("odometry-rate", self.odometry_rate, 0.0, 1000.0)?;
+        // Below 0.1 m the map would have millions of nodes.
+        within("lambda", self.lambda, 0.1, 5.0)?;
         non_negative("map-noise", self.map_noise_smooth)?;
         non_negative("map-white-noise", self.map_noise_white)?;
         non_negative("map-position-error", self.map_position_error)?;

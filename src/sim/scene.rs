@@ -206,6 +206,15 @@ pub struct Zones {
     pub queried: Vec<u32>,
 }
 
+impl Zones {
+    fn new(mapped: &[u32], queried: &[u32]) -> Self {
+        Self {
+            mapped: mapped.to_vec(),
+            queried: queried.to_vec(),
+        }
+    }
+}
+
 /// A node of the navigation graph: a ground point in walkable space.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct NavNode {
@@ -948,12 +957,7 @@ fn corridor(s: &mut Sources) -> SceneParts {
     // `co` from the centre lines.
     let (lx, ly, hw) = (36.0, 18.0, 1.2);
     let (cx, cy, co) = (lx / 2.0, ly / 2.0, hw + 0.4);
-    let mut b = Building {
-        floors: (0..floors).map(|f| f as f64 * h).collect(),
-        storey_height: h,
-        areas: Vec::new(),
-        obstacles: Vec::new(),
-    };
+    let mut b = Building::empty(floors, h);
     let mut g = NavGraph::default();
     let mut landings: Vec<[usize; 2]> = Vec::new();
     let corridor_rects = [
@@ -1180,27 +1184,15 @@ fn corridor(s: &mut Sources) -> SceneParts {
         s.ceiling_services(r, z);
     }
 
-    let all: Vec<u32> = vec![0, 1, 2, 10, 11];
-    let normal = Zones {
-        mapped: all.clone(),
-        queried: all,
-    };
-    let unmapped = Zones {
-        mapped: vec![1],
-        queried: vec![2],
-    };
+    let all = [0, 1, 2, 10, 11];
+    let (normal, unmapped) = (Zones::new(&all, &all), Zones::new(&[1], &[2]));
     (b, g, SurveyPlan::Graph, QueryPlan::Graph, normal, unmapped)
 }
 
 fn offices(s: &mut Sources) -> SceneParts {
     let h = 3.5;
     let floors = 2;
-    let mut b = Building {
-        floors: (0..floors).map(|f| f as f64 * h).collect(),
-        storey_height: h,
-        areas: Vec::new(),
-        obstacles: Vec::new(),
-    };
+    let mut b = Building::empty(floors, h);
     let mut g = NavGraph::default();
     let mut landings = Vec::new();
     let rooms_per_side = 10;
@@ -1383,25 +1375,14 @@ fn offices(s: &mut Sources) -> SceneParts {
             );
         }
     }
-    let normal = Zones {
-        mapped: vec![0, 1, 10],
-        queried: vec![0, 1, 10],
-    };
-    let unmapped = Zones {
-        mapped: vec![0],
-        queried: vec![1],
-    };
+    let all = [0, 1, 10];
+    let (normal, unmapped) = (Zones::new(&all, &all), Zones::new(&[0], &[1]));
     (b, g, SurveyPlan::Graph, QueryPlan::Graph, normal, unmapped)
 }
 
 fn atrium(s: &mut Sources) -> SceneParts {
     let ceiling = 9.0;
-    let mut b = Building {
-        floors: vec![0.0],
-        storey_height: ceiling,
-        areas: Vec::new(),
-        obstacles: Vec::new(),
-    };
+    let mut b = Building::empty(1, ceiling);
     let hall = Rect::new(0.0, 0.0, 40.0, 30.0);
     area(&mut b, AreaKind::Hall, hall, 0.0, 0, 0);
     area(
@@ -1617,14 +1598,7 @@ fn atrium(s: &mut Sources) -> SceneParts {
         route.push(Vector3::new(a, y, 0.0));
         route.push(Vector3::new(c, y, 0.0));
     }
-    let normal = Zones {
-        mapped: vec![0],
-        queried: vec![0],
-    };
-    let unmapped = Zones {
-        mapped: vec![0],
-        queried: vec![1],
-    };
+    let (normal, unmapped) = (Zones::new(&[0], &[0]), Zones::new(&[0], &[1]));
     let query = QueryPlan::OpenHall {
         zone: 0,
         region: Rect::new(1.5, 1.5, 38.5, 28.5),
