@@ -26,6 +26,7 @@
 //! maps and recordings with ground truth in [`sim`].
 
 pub mod batch;
+pub mod bench;
 pub mod cluster;
 pub mod error;
 pub mod estimate;

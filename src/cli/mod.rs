@@ -1,6 +1,7 @@
 //! Subcommands of `maght`.
 
 mod batch;
+mod bench;
 mod campaign;
 mod common;
 mod demo;
@@ -33,6 +34,9 @@ enum Command {
     /// Localize many recordings (a manifest) against one map, resumably.
     #[command(allow_negative_numbers = true)]
     Batch(batch::BatchArgs),
+    /// Throughput of the CPU and GPU paths over map and batch sizes.
+    #[command(allow_negative_numbers = true)]
+    Bench(bench::BenchArgs),
     /// The paper's experiments on simulated buildings: sweep window lengths and methods.
     #[command(allow_negative_numbers = true)]
     Campaign(campaign::CampaignArgs),
@@ -55,6 +59,7 @@ pub fn main() -> ExitCode {
         Command::Demo(args) => demo::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Locate(args) => locate::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Batch(args) => batch::run(args, &ui),
+        Command::Bench(args) => bench::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Campaign(args) => campaign::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Eval(args) => eval::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Map(args) => map_build::run(args, &ui).map(|()| ExitCode::SUCCESS),

@@ -1,0 +1,224 @@
+//! Throughput benchmarks behind `maght bench`: synthetic maps from 10³ to
+//! 10⁶ nodes, batches from 1 to 10⁶ windows, the CPU path on one thread and
+//! on all cores, and the GPU backend, on the same windows, with the time of
+//! each stage.
+//!
+//! The maps are square rooms of the size that gives the requested node
+//! count on the paper's BCO lattice (λ = 0.5, heights 0.75–1.75 m: about
+//! 10.3 nodes per m²), with magnetised steel in the floor and ceiling slabs
+//! (one dipole of 100–600 A·m² per 10 m², evaluated with the simulator's fast
+//! field); the windows come from a walk through the room, cut with a 0.1 m
+//! stride and repeated cyclically when a batch asks for more windows than
+//! the walk has.
+
+use crate::error::Result;
+use crate::fixtures::{random_transform, to_odometry, walk};
+use crate::gpu::{GpuLocalizer, StageTimes};
+use crate::localizer::{CpuStageTimes, Localizer, PreparedWindow};
+use crate::map::{MagneticMap, bco_lattice};
+use crate::params::Params;
+use crate::recording::{MagSample, Recording};
+use crate::sim::field::{DEFAULT_NEAR_RADIUS, Dipole, SourceField};
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
+
+/// A synthetic benchmark map and the windows of a walk through it.
+pub struct BenchScene {
+    /// The map.
+    pub map: MagneticMap,
+    /// Side of the square room (m).
+    pub size: f64,
+    /// The walk's windows, prepared for this map.
+    pub windows: Vec<PreparedWindow>,
+    /// The localizer of the map.
+    pub localizer: Localizer,
+}
+
+/// Nodes per m² of floor on the BCO lattice at λ = 0.5 over 0.75–1.75 m.
+const NODES_PER_M2: f64 = 10.3;
+
+/// Builds a room whose map has about `nodes` nodes, and `windows_wanted`
+/// distinct windows of a walk through it (fewer if the walk is short).
+pub fn scene(
+    nodes: usize,
+    seed: u64,
+    params: &Params,
+    windows_wanted: usize,
+) -> Result<BenchScene> {
+    let size = (nodes as f64 / NODES_PER_M2).sqrt().max(4.0);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n_dipoles = (size * size / 10.0).round() as usize;
+    let dipoles = (0..n_dipoles)
+        .map(|_| {
+            let z = if rng.random_bool(0.5) { -0.3 } else { 3.3 };
+            let dir = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            )
+            .normalize();
+            Dipole {
+                position: Vector3::new(rng.random_range(0.0..size), rng.random_range(0.0..size), z),
+                moment: dir * rng.random_range(100.0..600.0),
+            }
+        })
+        .collect();
+    let field = SourceField::new(
+        Vector3::new(19.0, 2.0, -44.0),
+        dipoles,
+        Vec::new(),
+        DEFAULT_NEAR_RADIUS,
+    );
+    let positions = bco_lattice(
+        Vector3::new(0.0, 0.0, 0.75),
+        Vector3::new(size, size, 1.75),
+        0.5,
+    );
+    let fields = field.field_at_many(&positions);
+    let map = MagneticMap::new(positions, fields);
+
+    // A walk long enough for the windows wanted at a 0.1 m stride (capped
+    // at 20 minutes), sampled at 100 Hz.
+    let stride = 0.1;
+    let seconds =
+        ((params.length + stride * windows_wanted as f64) / 1.2 + 5.0).clamp(20.0, 1200.0);
+    let gt = walk(seed, size.min(60.0), seconds, 30.0);
+    let odometry = to_odometry(&gt, &random_transform(seed, 50.0));
+    let Some((t0, t1)) = gt.span() else {
+        return Err(crate::Error::Param("empty benchmark walk".into()));
+    };
+    let times: Vec<f64> = (0..((t1 - t0) * 100.0) as usize)
+        .map(|i| t0 + i as f64 / 100.0)
+        .collect();
+    let poses: Vec<_> = times.iter().filter_map(|&t| gt.interpolate(t)).collect();
+    let points: Vec<Vector3<f64>> = poses.iter().map(|p| p.position).collect();
+    let b = field.field_at_many(&points);
+    let mag: Vec<MagSample> = poses
+        .iter()
+        .zip(b)
+        .map(|(p, b)| MagSample {
+            t: p.t,
+            field: p.rotation.inverse() * b,
+        })
+        .collect();
+    let p = Params { stride, ..*params };
+    let rec = Recording::new(
+        &odometry,
+        &mag,
+        &UnitQuaternion::identity(),
+        p.lambda,
+        Path::new("bench walk"),
+    )?;
+    let localizer = Localizer::new(&map, params)?;
+    let n = rec.window_count(&p).min(windows_wanted.max(1));
+    let windows = (0..n)
+        .map(|k| localizer.prepare(&rec.window(k, &p)))
+        .collect();
+    Ok(BenchScene {
+        map,
+        size,
+        windows,
+        localizer,
+    })
+}
+
+/// `count` windows: the scene's, repeated cyclically (indices renumbered).
+pub fn batch(scene: &BenchScene, count: usize) -> Vec<PreparedWindow> {
+    (0..count)
+        .map(|i| {
+            let mut w = scene.windows[i % scene.windows.len()].clone();
+            w.index = i;
+            w
+        })
+        .collect()
+}
+
+/// Per-stage times of one measurement, in seconds (CPU stages are summed
+/// over threads).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Stages {
+    /// The CPU path.
+    Cpu(CpuStageTimes),
+    /// The GPU backend.
+    Gpu(StageTimes),
+}
+
+/// One measurement.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Measurement {
+    /// Map nodes.
+    pub nodes: usize,
+    /// Windows in the batch.
+    pub windows: usize,
+    /// `cpu-1` (one thread), `cpu` (all cores) or `gpu`.
+    pub backend: String,
+    /// Threads of the CPU path (0 for the GPU).
+    pub threads: usize,
+    /// Wall time of the batch (s), preparation of the windows excluded.
+    pub seconds: f64,
+    /// windows / seconds.
+    pub windows_per_s: f64,
+    /// Mean votes per window.
+    pub votes_per_window: f64,
+    /// Windows found.
+    pub found: usize,
+    /// Stage times.
+    pub stages: Stages,
+}
+
+/// Times the CPU path on `threads` threads (0: all cores).
+pub fn time_cpu(
+    scene: &BenchScene,
+    windows: &[PreparedWindow],
+    threads: usize,
+) -> Result<Measurement> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| crate::Error::Param(format!("cannot start {threads} threads: {e}")))?;
+    let t = Instant::now();
+    let (results, stages) = pool.install(|| scene.localizer.locate_batch_timed(windows));
+    let seconds = t.elapsed().as_secs_f64();
+    Ok(Measurement {
+        nodes: scene.map.len(),
+        windows: windows.len(),
+        backend: if threads == 1 {
+            "cpu-1".into()
+        } else {
+            "cpu".into()
+        },
+        threads: pool.current_num_threads(),
+        seconds,
+        windows_per_s: windows.len() as f64 / seconds.max(1e-12),
+        votes_per_window: stages.votes as f64 / windows.len().max(1) as f64,
+        found: results.iter().filter(|r| r.pose.is_some()).count(),
+        stages: Stages::Cpu(stages),
+    })
+}
+
+/// Times the GPU backend.
+pub fn time_gpu(
+    scene: &BenchScene,
+    gpu: &GpuLocalizer,
+    windows: &[PreparedWindow],
+) -> Result<Measurement> {
+    let t = Instant::now();
+    let (results, stages) = gpu.locate_batch_timed(windows)?;
+    let seconds = t.elapsed().as_secs_f64();
+    Ok(Measurement {
+        nodes: scene.map.len(),
+        windows: windows.len(),
+        backend: "gpu".into(),
+        threads: 0,
+        seconds,
+        windows_per_s: windows.len() as f64 / seconds.max(1e-12),
+        votes_per_window: stages.votes as f64 / windows.len().max(1) as f64,
+        found: results.iter().filter(|r| r.pose.is_some()).count(),
+        stages: Stages::Gpu(stages),
+    })
+}
