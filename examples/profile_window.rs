@@ -1,39 +1,62 @@
-//! Runs the bench fixture's windows single-threaded, for profilers.
+//! Per-stage CPU time of MagHT on one thread, on the bench fixture room or
+//! the simulated corridor: `cargo run --release --example profile_window -- [room|corridor]`.
 use maght::fixtures::{random_transform, room};
 use maght::recording::Recording;
+use maght::sim::scene::SceneKind;
+use maght::sim::{SimOptions, simulate};
 use maght::{Localizer, Params};
 use nalgebra::UnitQuaternion;
 use std::path::Path;
 
 fn main() {
-    let scenario = room(1, 32.0, 120.0, random_transform(3, 50.0));
+    let which = std::env::args().nth(1).unwrap_or_else(|| "corridor".into());
     let params = Params::default();
+    let (map, odo, mag) = if which == "room" {
+        let s = room(1, 32.0, 120.0, random_transform(3, 50.0));
+        (s.map, s.odometry, s.mag)
+    } else {
+        let mut o = SimOptions::new(SceneKind::Corridor, 1);
+        o.mapping = false;
+        o.duration = Some(300.0);
+        let s = simulate(&o).unwrap();
+        (s.map, s.query.odometry, s.query.mag)
+    };
     let rec = Recording::new(
-        &scenario.odometry,
-        &scenario.mag,
+        &odo,
+        &mag,
         &UnitQuaternion::identity(),
         params.lambda,
         Path::new("mag"),
     )
     .unwrap();
-    let localizer = Localizer::new(&scenario.map, &params).unwrap();
+    let localizer = Localizer::new(&map, &params).unwrap();
     let windows: Vec<_> = rec
         .windows(&params)
         .iter()
         .map(|w| localizer.prepare(w))
         .collect();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
     let reps: usize = std::env::var("REPS")
         .map(|v| v.parse().unwrap())
-        .unwrap_or(1);
-    let t = std::time::Instant::now();
-    let mut found = 0;
+        .unwrap_or(3);
     for _ in 0..reps {
-        for w in &windows {
-            found += localizer.locate_one(w).pose.is_some() as usize;
-        }
+        let t = std::time::Instant::now();
+        let (res, st) = pool.install(|| localizer.locate_batch_timed(&windows));
+        let n = windows.len() as f64;
+        println!(
+            "{which}: {} nodes, {} windows, {} found, {:.0} votes/window; ms/window: total {:.3} = match {:.3} + vote {:.3} + cluster {:.3} + estimate {:.3}",
+            map.len(),
+            windows.len(),
+            res.iter().filter(|r| r.pose.is_some()).count(),
+            st.votes as f64 / n,
+            t.elapsed().as_secs_f64() * 1e3 / n,
+            st.matching * 1e3 / n,
+            st.voting * 1e3 / n,
+            st.clustering * 1e3 / n,
+            st.estimation * 1e3 / n
+        );
     }
-    println!(
-        "{found} found, {:.3} ms/window",
-        t.elapsed().as_secs_f64() * 1e3 / (reps * windows.len()) as f64
-    );
 }

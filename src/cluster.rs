@@ -177,8 +177,9 @@ fn union(parent: &mut [u32], a: u32, b: u32) {
 /// one array per dimension (structure of arrays).
 ///
 /// Cells have side `h = ε/2` when the points are dense enough for the cell
-/// array to stay within about 8 entries per point, else ε or a power-of-two
-/// multiple of it. A neighbour q of p has `|Δx|, |Δy| ≤ ε`, so it lies
+/// array to stay within about 2 entries per point, else ε or a power-of-two
+/// multiple of it: building the cell array costs time in proportion to its
+/// size, so it must not dwarf the points. A neighbour q of p has `|Δx|, |Δy| ≤ ε`, so it lies
 /// within `m = ⌈ε/h⌉` cells of p's cell in each direction; cells are
 /// row-major, so each row to search is one contiguous run of memory. The
 /// cell side carries a relative slack of 10⁻⁵ so that rounding can never
@@ -216,7 +217,7 @@ impl CellIndex {
         // ε/2 while the cell array stays within a few entries per point,
         // else the smallest power-of-two multiple of ε that does.
         let cells_for = |h: f64| ((hi[0] - lo[0]) / h + 1.0) * ((hi[1] - lo[1]) / h + 1.0);
-        let budget = 8.0 * n as f64 + 65536.0;
+        let budget = 2.0 * n as f64 + 1024.0;
         let mut h = 0.5 * eps;
         if cells_for(h) > budget {
             h = eps;
@@ -244,12 +245,16 @@ impl CellIndex {
             start[c + 1] += start[c];
         }
         // Counting sort: stable, so points keep index order within a cell.
-        let mut fill = start.clone();
+        // `start[c]` serves as the fill cursor of cell c and ends up at the
+        // start of cell c + 1; shifting it back restores the starts.
         let mut order = vec![0u32; n];
         for (i, &k) in keys.iter().enumerate() {
-            order[fill[k as usize] as usize] = i as u32;
-            fill[k as usize] += 1;
+            let slot = &mut start[k as usize];
+            order[*slot as usize] = i as u32;
+            *slot += 1;
         }
+        start.copy_within(0..cells, 1);
+        start[0] = 0;
         let mut cols: [Vec<f32>; 5] = std::array::from_fn(|_| Vec::with_capacity(n));
         let mut cell = Vec::with_capacity(n);
         for &i in &order {
@@ -278,7 +283,7 @@ impl CellIndex {
     /// rows below left to the points there, each pair is seen exactly once.
     fn pairs(&self) -> Vec<(u32, u32)> {
         let [xs, ys, zs, cs, ss] = &self.cols;
-        let mut pairs = Vec::new();
+        let mut pairs = Vec::with_capacity(2 * self.order.len());
         for k in 0..self.order.len() {
             let c = self.cell[k] as usize;
             let (ix, iy) = (c % self.nx, c / self.nx);
