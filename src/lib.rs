@@ -18,8 +18,10 @@
 //!   residuals (beyond the paper, which names it as future work);
 //! - [`localizer`]: all of the above for batches of windows.
 //!
-//! File formats are in [`io`], evaluation in [`eval`].
+//! File formats are in [`io`], evaluation in [`eval`]; [`align`] finds the
+//! transform between two maps of the same building with MagHT.
 
+pub mod align;
 pub mod batch;
 pub mod cluster;
 pub mod error;

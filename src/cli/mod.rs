@@ -1,5 +1,6 @@
 //! Subcommands of `maght`.
 
+mod align;
 mod batch;
 mod common;
 mod eval;
@@ -27,6 +28,10 @@ enum Command {
     /// Localize many recordings (a manifest) against one map, resumably.
     #[command(allow_negative_numbers = true)]
     Batch(batch::BatchArgs),
+    /// Find the transform between two magnetic maps (or arrange all maps
+    /// of a folder in one frame).
+    #[command(allow_negative_numbers = true)]
+    Align(align::AlignArgs),
     /// Score a results file against ground truth.
     #[command(allow_negative_numbers = true)]
     Eval(eval::EvalArgs),
@@ -41,6 +46,7 @@ pub fn main() -> ExitCode {
         Command::Locate(args) => locate::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Batch(args) => batch::run(args, &ui),
         Command::Eval(args) => eval::run(args, &ui).map(|()| ExitCode::SUCCESS),
+        Command::Align(args) => align::run(args, &ui).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

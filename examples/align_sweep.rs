@@ -1,0 +1,285 @@
+//! Success rate, error and time of the map alignment search
+//! ([`maght::align`]) against overlap fraction and map noise, on simulated
+//! pairs of maps of one building
+//! ([`maght::align::fixtures::overlapping_pair`]: A a 20 m square, B a disc
+//! of radius 9 m, each on its own BCO lattice in a random frame), plus
+//! pairs that do not overlap (another building, the floor above), plus the
+//! time per alignment against the number of probes.
+//!
+//! ```sh
+//! cargo run --release --example align_sweep -- [--trials 10] [--probes 256] [--verbose]
+//!     [--overlaps 0.2,0.3,0.45,0.6,0.8,1] [--noises 0,0.5,1,2] [--only-overlaps]
+//! ```
+//!
+//! A trial succeeds when `overlap` is true and the transform is within
+//! 0.1 m (at B's centroid) and 0.5° of the truth. Prints Markdown tables.
+
+use maght::align::fixtures::{
+    BAND, FLOOR_HEIGHT, PAIR_BUILDING, building, overlapping_pair, pair_at_heights, pair_disc,
+    two_floor_building,
+};
+use maght::align::{AlignOptions, Alignment, PreparedMap, probes, solve};
+use maght::transform::angle_diff;
+use maght::{GravityTransform, MagneticMap, Params};
+use std::time::Instant;
+
+struct Trial {
+    alignment: Alignment,
+    /// Reading nothing: preparing both maps, the localizer, probes, batch,
+    /// consensus, refinement, statistics (ms).
+    total_ms: f64,
+    /// The batch of probes through the localizer (ms).
+    localize_ms: f64,
+    truth: GravityTransform,
+    pivot: nalgebra::Vector3<f64>,
+}
+
+fn run(a: MagneticMap, b: MagneticMap, truth: GravityTransform, options: &AlignOptions) -> Trial {
+    let params = Params::default();
+    let t0 = Instant::now();
+    let a = PreparedMap::new(a, params.lambda).expect("fixture maps are valid");
+    let b = PreparedMap::new(b, params.lambda).expect("fixture maps are valid");
+    let localizer = a.localizer(&params).expect("fixture maps are valid");
+    let windows = probes(&localizer, &b, options);
+    let t1 = Instant::now();
+    let results = localizer.locate_batch(&windows);
+    let localize_ms = t1.elapsed().as_secs_f64() * 1e3;
+    let alignment = solve(&a, &b, &windows, &results, &params, options);
+    Trial {
+        alignment,
+        total_ms: t0.elapsed().as_secs_f64() * 1e3,
+        localize_ms,
+        truth,
+        pivot: b.centroid(),
+    }
+}
+
+fn errors(t: &Trial) -> Option<(f64, f64)> {
+    let est = t.alignment.a_from_b()?;
+    Some((
+        (est.apply(t.pivot) - t.truth.apply(t.pivot)).norm(),
+        angle_diff(est.yaw, t.truth.yaw).abs().to_degrees(),
+    ))
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn max(v: &[f64]) -> f64 {
+    v.iter().cloned().fold(f64::NAN, f64::max)
+}
+
+fn min(v: &[f64]) -> f64 {
+    v.iter().cloned().fold(f64::NAN, f64::min)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let flag = |name: &str, default: usize| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
+    };
+    let trials = flag("--trials", 10) as u64;
+    let verbose = args.iter().any(|a| a == "--verbose");
+    let list = |name: &str, default: &[f64]| -> Vec<f64> {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect())
+            .unwrap_or_else(|| default.to_vec())
+    };
+    let overlaps = list("--overlaps", &[0.2, 0.3, 0.45, 0.6, 0.8, 1.0]);
+    let noises = list("--noises", &[0.0, 0.5, 1.0, 2.0]);
+    let only_overlaps = args.iter().any(|a| a == "--only-overlaps");
+    let options = AlignOptions {
+        probes: flag("--probes", AlignOptions::default().probes),
+        ..AlignOptions::default()
+    };
+    println!(
+        "probes per alignment: {}; {trials} trials per cell (seeds 1..={trials}); \
+         errors at B's centroid\n",
+        options.probes
+    );
+    println!(
+        "| overlap (target) | overlap (B's nodes) | noise µT | success | overlap=true | median err m | max err m | median yaw err ° | max yaw err ° | agreeing (median) | found (median) | agreeing fraction (min) | residual ratio (max) | confidence (median) | time ms (median) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for &overlap in &overlaps {
+        for &noise in &noises {
+            let (mut ok, mut accepted) = (0, 0);
+            let (mut et, mut ey, mut agreeing, mut found, mut fraction) =
+                (vec![], vec![], vec![], vec![], vec![]);
+            let (mut ratio, mut conf, mut ms, mut frac) = (vec![], vec![], vec![], vec![]);
+            for seed in 1..=trials {
+                let pair = overlapping_pair(seed, overlap, noise, false);
+                frac.push(pair.overlap);
+                let t = run(pair.a, pair.b, pair.a_from_b, &options);
+                let al = &t.alignment;
+                if verbose {
+                    eprintln!(
+                        "overlap {overlap} noise {noise} seed {seed}: {:?} err {:?} found {} \
+                         agreeing {} ({} of {} inside) competing {} ratio {:?} conf {:.3}",
+                        al.reason,
+                        errors(&t),
+                        al.found,
+                        al.agreeing,
+                        al.agreeing_inside,
+                        al.probes_inside,
+                        al.competing,
+                        al.residual_ratio(),
+                        al.confidence
+                    );
+                }
+                if al.overlap {
+                    accepted += 1;
+                    fraction.push(al.agreeing_fraction().unwrap_or(f64::NAN));
+                    ratio.push(al.residual_ratio().unwrap_or(f64::NAN));
+                }
+                if let Some((e, y)) = errors(&t) {
+                    et.push(e);
+                    ey.push(y);
+                    if e < 0.1 && y < 0.5 {
+                        ok += 1;
+                    }
+                }
+                agreeing.push(al.agreeing as f64);
+                found.push(al.found as f64);
+                conf.push(al.confidence);
+                ms.push(t.total_ms);
+            }
+            println!(
+                "| {:.0} % | {:.0} % | {noise} | {ok}/{trials} | {accepted}/{trials} | {:.4} | {:.4} | {:.3} | {:.3} | {} | {} | {:.2} | {:.3} | {:.2} | {:.0} |",
+                overlap * 100.0,
+                median(frac) * 100.0,
+                median(et.clone()),
+                max(&et),
+                median(ey.clone()),
+                max(&ey),
+                median(agreeing),
+                median(found),
+                min(&fraction),
+                max(&ratio),
+                median(conf),
+                median(ms),
+            );
+        }
+    }
+
+    if only_overlaps {
+        return;
+    }
+    println!("\nNo overlap (a false positive is `overlap` true):\n");
+    println!(
+        "| case | noise µT | false positives | agreeing inside A (max) | agreeing fraction (max) | residual ratio (min) | confidence (max) | found (median) | time ms (median) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for case in ["other building", "floor above"] {
+        for &noise in &[0.0, 1.0, 2.0] {
+            let mut fp = 0;
+            let (mut inside, mut fraction, mut ratio, mut conf, mut found, mut ms) =
+                (vec![], vec![], vec![], vec![], vec![], vec![]);
+            for seed in 1..=trials {
+                let pair = if case == "other building" {
+                    pair_at_heights(
+                        &building(seed, PAIR_BUILDING),
+                        &building(seed + 1000, PAIR_BUILDING),
+                        pair_disc(1.0),
+                        BAND,
+                        seed,
+                        noise,
+                        false,
+                    )
+                } else {
+                    let field = two_floor_building(seed, PAIR_BUILDING);
+                    pair_at_heights(
+                        &field,
+                        &field,
+                        pair_disc(1.0),
+                        (BAND.0 + FLOOR_HEIGHT, BAND.1 + FLOOR_HEIGHT),
+                        seed,
+                        noise,
+                        false,
+                    )
+                };
+                let t = run(pair.a, pair.b, pair.a_from_b, &options);
+                let al = &t.alignment;
+                if verbose {
+                    eprintln!(
+                        "{case} noise {noise} seed {seed}: {:?} found {} agreeing {} ({} of {} \
+                         inside) competing {} ratio {:?} conf {:.3}",
+                        al.reason,
+                        al.found,
+                        al.agreeing,
+                        al.agreeing_inside,
+                        al.probes_inside,
+                        al.competing,
+                        al.residual_ratio(),
+                        al.confidence,
+                    );
+                }
+                if al.overlap {
+                    fp += 1;
+                }
+                inside.push(al.agreeing_inside as f64);
+                fraction.push(al.agreeing_fraction().unwrap_or(0.0));
+                if let Some(r) = al.residual_ratio() {
+                    ratio.push(r);
+                }
+                conf.push(al.confidence);
+                found.push(al.found as f64);
+                ms.push(t.total_ms);
+            }
+            println!(
+                "| {case} | {noise} | {fp}/{trials} | {} | {:.2} | {:.2} | {:.3} | {} | {:.0} |",
+                max(&inside),
+                max(&fraction),
+                min(&ratio),
+                max(&conf),
+                median(found),
+                median(ms)
+            );
+        }
+    }
+
+    println!(
+        "\nTime per alignment against the number of probes (60 % overlap, 0.5 µT, seed 1; median of 5 runs):\n"
+    );
+    println!(
+        "| probes | found | agreeing | localize ms | ms per probe | total ms | error m | yaw error ° |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for &n in &[32, 64, 128, 256, 512, 1024] {
+        let options = AlignOptions {
+            probes: n,
+            ..AlignOptions::default()
+        };
+        let (mut loc, mut tot) = (vec![], vec![]);
+        let mut last = None;
+        for _ in 0..5 {
+            let pair = overlapping_pair(1, 0.6, 0.5, false);
+            let t = run(pair.a, pair.b, pair.a_from_b, &options);
+            loc.push(t.localize_ms);
+            tot.push(t.total_ms);
+            last = Some(t);
+        }
+        let Some(t) = last else { continue };
+        let (e, y) = errors(&t).unwrap_or((f64::NAN, f64::NAN));
+        let probes_run = t.alignment.probes;
+        let localize = median(loc);
+        println!(
+            "| {probes_run} | {} | {} | {localize:.1} | {:.3} | {:.0} | {e:.4} | {y:.3} |",
+            t.alignment.found,
+            t.alignment.agreeing,
+            localize / probes_run as f64,
+            median(tot)
+        );
+    }
+}
