@@ -20,11 +20,13 @@
 //! - [`gpu`]: the same batch on a GPU (wgpu compute shaders), with equal results.
 //!
 //! [`pf`] is the particle-filter baseline the paper compares MagHT against
-//! (Solin et al. 2016, section IV-C).
+//! (Solin et al. 2016, section IV-C); [`align`] finds the transform between
+//! two maps of the same building with MagHT.
 //!
 //! File formats are in [`io`], evaluation in [`eval`], simulated buildings,
 //! maps and recordings with ground truth in [`sim`].
 
+pub mod align;
 pub mod batch;
 pub mod bench;
 pub mod cluster;

@@ -1,5 +1,6 @@
 //! Subcommands of `maght`.
 
+mod align;
 mod batch;
 mod bench;
 mod campaign;
@@ -34,6 +35,10 @@ enum Command {
     /// Localize many recordings (a manifest) against one map, resumably.
     #[command(allow_negative_numbers = true)]
     Batch(batch::BatchArgs),
+    /// Find the transform between two magnetic maps (or arrange all maps
+    /// of a folder in one frame).
+    #[command(allow_negative_numbers = true)]
+    Align(align::AlignArgs),
     /// Throughput of the CPU and GPU paths over map and batch sizes.
     #[command(allow_negative_numbers = true)]
     Bench(bench::BenchArgs),
@@ -62,6 +67,7 @@ pub fn main() -> ExitCode {
         Command::Bench(args) => bench::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Campaign(args) => campaign::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Eval(args) => eval::run(args, &ui).map(|()| ExitCode::SUCCESS),
+        Command::Align(args) => align::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Map(args) => map_build::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Simulate(args) => simulate::run(args, &ui).map(|()| ExitCode::SUCCESS),
     };
