@@ -10,6 +10,7 @@
 //! the same recording — and one summary row per recording to
 //! `DIR/summary.csv` and `DIR/summary.json`.
 
+use crate::confidence::Sequencer;
 use crate::error::{Error, Result};
 use crate::eval::{EvalOptions, Stats, evaluate};
 use crate::io::{mag_csv, open, results, tum, write_atomic};
@@ -342,6 +343,7 @@ pub fn locate_recording(
     drop(mag);
     let n = recording.require_windows(&params)?;
     let chunk = chunk_windows.max(1);
+    let mut sequencer = Sequencer::new(params.confidence_model, params.min_confidence);
     write_atomic(out, |w| {
         results::write_header(w).map_err(|e| Error::io(out, e))?;
         for start in (0..n).step_by(chunk) {
@@ -350,10 +352,13 @@ pub fn locate_recording(
                 .into_par_iter()
                 .map(|k| prepare.prepare(&recording.window(k, &params)))
                 .collect();
-            for r in backend.locate_batch(&windows)? {
+            for r in sequencer.push(backend.locate_batch(&windows)?) {
                 results::write_row(w, &r).map_err(|e| Error::io(out, e))?;
             }
             progress.windows_done(end - start);
+        }
+        for r in sequencer.finish() {
+            results::write_row(w, &r).map_err(|e| Error::io(out, e))?;
         }
         Ok(())
     })

@@ -157,7 +157,21 @@ pub fn localize(
                 })
                 .collect();
             let ms = 1e3 * timed.iter().map(|t| t.1).sum::<f64>() / n.max(1) as f64;
-            Ok((timed.into_iter().map(|t| t.0).collect(), ms))
+            let mut results: Vec<WindowResult> = timed.into_iter().map(|t| t.0).collect();
+            // The paper's method keeps every cluster.
+            let min_confidence = if method == Method::Maght {
+                params.min_confidence
+            } else {
+                0.0
+            };
+            crate::confidence::decide(
+                &mut results,
+                &[],
+                &[],
+                &params.confidence_model,
+                min_confidence,
+            );
+            Ok((results, ms))
         }
         Method::Pf(particles) => {
             let pf = PfParams {
@@ -442,4 +456,53 @@ pub fn write_figures(
         )?;
     }
     Ok(())
+}
+
+/// One window with a cluster, for calibrating the confidence model: its
+/// features and whether it is correct.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Labelled {
+    /// The trial it comes from.
+    pub trial: Trial,
+    /// Window length (m).
+    pub length: f64,
+    /// The features.
+    pub features: crate::confidence::Features,
+    /// Whether the pose is correct.
+    pub correct: bool,
+    /// Whether the window is inside the map.
+    pub inside: bool,
+}
+
+/// Every window of the trial at `length`, localized with rejection off:
+/// the windows with a cluster, labelled, and the number of windows (and of
+/// windows inside the map) for recall and false-positive rates.
+pub fn labelled_windows(
+    trial: &Trial,
+    sim: &Simulation,
+    params: &Params,
+    length: f64,
+) -> Result<(Vec<Labelled>, usize, usize)> {
+    let p = Params {
+        length,
+        min_confidence: 0.0,
+        ..*params
+    };
+    let (results, _) = localize(sim, Method::Maght, &p)?;
+    let (report, evals) = score(sim, &results, Method::Maght);
+    let labelled = results
+        .iter()
+        .zip(&evals)
+        .filter(|(_, e)| e.has_truth)
+        .filter_map(|(r, e)| {
+            r.confidence.map(|c| Labelled {
+                trial: *trial,
+                length,
+                features: c.features,
+                correct: e.correct,
+                inside: e.inside,
+            })
+        })
+        .collect();
+    Ok((labelled, report.evaluated, report.inside))
 }

@@ -16,6 +16,9 @@
 //! - [`estimate`]: the centroid of the largest cluster;
 //! - [`refine`]: least-squares refinement of that centroid on the field
 //!   residuals (beyond the paper, which names it as future work);
+//! - [`confidence`]: a calibrated probability that a window is correct, and
+//!   the rejection of unlikely ones (beyond the paper, which names it as
+//!   future work);
 //! - [`localizer`]: all of the above for batches of windows;
 //! - [`gpu`]: the same batch on a GPU (wgpu compute shaders), with equal results.
 //!
@@ -30,6 +33,7 @@ pub mod align;
 pub mod batch;
 pub mod bench;
 pub mod cluster;
+pub mod confidence;
 pub mod error;
 pub mod estimate;
 pub mod eval;

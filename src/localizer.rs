@@ -2,6 +2,7 @@
 //! window, on the CPU reference backend (the GPU backend lives in `gpu/`).
 
 use crate::cluster::{DbscanParams, dbscan};
+use crate::confidence::Features;
 use crate::error::{Error, Result};
 use crate::estimate::{ClusterEstimate, estimate};
 use crate::features::{FeatureIndex, adaptive_radius, feature, heading};
@@ -54,6 +55,26 @@ pub struct WindowResult {
     pub cluster_size: usize,
     /// Votes in the second largest cluster (0 when none).
     pub runner_up: usize,
+    /// How sure the localizer is, for windows that had a cluster (also
+    /// those rejected by `--min-confidence`, whose `pose` is `None`).
+    pub confidence: Option<WindowConfidence>,
+}
+
+/// The confidence of a window with a cluster.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct WindowConfidence {
+    /// Log-odds that the window is correct.
+    pub score: f64,
+    /// Calibrated probability that the window is correct.
+    pub probability: f64,
+    /// The features the score is based on.
+    pub features: Features,
+    /// The pose the cluster gave, `T_wa`, whether or not it is reported.
+    pub candidate: GravityTransform,
+    /// The window's barycentre in `a`, where neighbouring windows' poses
+    /// are compared.
+    #[serde(skip)]
+    pub centre: Vector3<f64>,
 }
 
 /// Time spent in each stage of the CPU path, in seconds of CPU time.
@@ -106,8 +127,8 @@ pub struct Localizer {
     origin: Vector3<f64>,
     nodes: Vec<MapNode>,
     index: FeatureIndex,
-    /// The map's local field models, when refinement is on.
-    interp: Option<FieldInterpolator>,
+    /// The map's local field models, for refinement and confidence.
+    interp: FieldInterpolator,
 }
 
 /// Reusable buffers for one thread.
@@ -152,9 +173,7 @@ impl Localizer {
             })
             .collect();
         let index = FeatureIndex::build(&nodes);
-        let interp = params
-            .refine
-            .then(|| FieldInterpolator::new(map, params.lambda));
+        let interp = FieldInterpolator::new(map, params.lambda);
         Ok(Localizer {
             params: *params,
             origin,
@@ -355,19 +374,9 @@ impl Localizer {
     /// Refines `map_from_centred` on the window's field residuals.
     fn refine(
         &self,
-        interp: &FieldInterpolator,
-        window: &PreparedWindow,
+        points: &[(Vector3<f64>, Vector3<f64>)],
         map_from_centred: GravityTransform,
     ) -> GravityTransform {
-        let points: Vec<(Vector3<f64>, Vector3<f64>)> = window
-            .samples
-            .iter()
-            .map(|s| {
-                let p = Vector3::new(s.px as f64, s.py as f64, s.pz as f64);
-                let (fxy, fz) = (s.fxy as f64, s.fz as f64);
-                (p, Vector3::new(fxy * s.hx as f64, fxy * s.hy as f64, fz))
-            })
-            .collect();
         let eps = self.params.eps();
         let options = RefineOptions {
             huber: self.params.huber,
@@ -375,7 +384,7 @@ impl Localizer {
             max_turn: 2.0 * eps / self.params.yaw_scale,
             max_iterations: 20,
         };
-        refine(interp, &points, map_from_centred, &options).transform
+        refine(&self.interp, points, map_from_centred, &options).transform
     }
 
     /// Turns a cluster estimate, made in the map-origin frame from samples
@@ -387,24 +396,65 @@ impl Localizer {
         votes: usize,
         est: Option<ClusterEstimate>,
     ) -> WindowResult {
-        let pose = est.map(|e| {
-            let map_from_local = GravityTransform::from_translation(self.origin);
-            let centred_from_a = GravityTransform::from_translation(-window.origin);
-            let mut map_from_centred = map_from_local.compose(&e.transform);
-            if let Some(interp) = &self.interp {
-                map_from_centred = self.refine(interp, window, map_from_centred);
-            }
-            map_from_centred.compose(&centred_from_a)
-        });
+        let Some(e) = est else {
+            return WindowResult {
+                window: window.index,
+                t_start: window.t_start,
+                t_end: window.t_end,
+                pose: None,
+                samples: window.samples.len(),
+                votes,
+                cluster_size: 0,
+                runner_up: 0,
+                confidence: None,
+            };
+        };
+        // The measurements in the re-centred frame, fields rebuilt from
+        // their features and headings.
+        let points: Vec<(Vector3<f64>, Vector3<f64>)> = window
+            .samples
+            .iter()
+            .map(|s| {
+                let p = Vector3::new(s.px as f64, s.py as f64, s.pz as f64);
+                let (fxy, fz) = (s.fxy as f64, s.fz as f64);
+                (p, Vector3::new(fxy * s.hx as f64, fxy * s.hy as f64, fz))
+            })
+            .collect();
+        let map_from_local = GravityTransform::from_translation(self.origin);
+        let centred_from_a = GravityTransform::from_translation(-window.origin);
+        let mut map_from_centred = map_from_local.compose(&e.transform);
+        if self.params.refine {
+            map_from_centred = self.refine(&points, map_from_centred);
+        }
+        let features = Features::measure(
+            &self.interp,
+            &points,
+            &map_from_centred,
+            votes,
+            e.size,
+            e.runner_up,
+        );
+        let model = &self.params.confidence_model;
+        let candidate = map_from_centred.compose(&centred_from_a);
+        // Scored here without neighbours; `confidence::decide` adds the
+        // agreement with the neighbouring windows and makes the decision.
+        let confidence = WindowConfidence {
+            score: model.score(&features),
+            probability: model.probability(&features),
+            features,
+            candidate,
+            centre: window.origin,
+        };
         WindowResult {
             window: window.index,
             t_start: window.t_start,
             t_end: window.t_end,
-            pose,
+            pose: Some(candidate),
             samples: window.samples.len(),
             votes,
-            cluster_size: est.map_or(0, |e| e.size),
-            runner_up: est.map_or(0, |e| e.runner_up),
+            cluster_size: e.size,
+            runner_up: e.runner_up,
+            confidence: Some(confidence),
         }
     }
 }

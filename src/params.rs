@@ -1,7 +1,14 @@
 //! The algorithm's parameters, with the paper's values as defaults
 //! (section IV-B, "Parameters").
 
+use crate::confidence::ConfidenceModel;
 use crate::error::{Error, Result};
+
+/// The operating point of the rejection rule, chosen by `maght calibrate`:
+/// the lowest threshold at which every simulated scene has at most 0.5 %
+/// false positives on unmapped floors and at least 0.95 precision in mapped
+/// areas (see EXPERIMENTS.md).
+pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.86;
 use serde::{Deserialize, Serialize};
 
 /// MagHT parameters. Every field is a flag of `maght locate`.
@@ -29,6 +36,12 @@ pub struct Params {
     pub refine: bool,
     /// Huber threshold of the refinement's robust loss (µT).
     pub huber: f64,
+    /// Windows whose calibrated probability of being correct is below this
+    /// are reported as `none` (see [`crate::confidence`]); 0 keeps every
+    /// cluster, as the paper does.
+    pub min_confidence: f64,
+    /// The model that gives that probability.
+    pub confidence_model: ConfidenceModel,
 }
 
 impl Default for Params {
@@ -44,6 +57,8 @@ impl Default for Params {
             stride: 1.0,
             refine: true,
             huber: 2.0,
+            min_confidence: DEFAULT_MIN_CONFIDENCE,
+            confidence_model: ConfidenceModel::default(),
         }
     }
 }
@@ -76,6 +91,12 @@ impl Params {
             return Err(Error::Param(format!(
                 "--alpha must be a non-negative number, got {}",
                 self.alpha
+            )));
+        }
+        if !(0.0..=1.0).contains(&self.min_confidence) {
+            return Err(Error::Param(format!(
+                "--min-confidence must be between 0 and 1, got {}",
+                self.min_confidence
             )));
         }
         if self.min_pts == 0 {

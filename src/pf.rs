@@ -492,6 +492,7 @@ impl ParticleFilter {
                 votes: 0,
                 cluster_size: 0,
                 runner_up: 0,
+                confidence: None,
             },
             std_xy: [f64::NAN; 2],
             ess: 0.0,

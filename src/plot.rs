@@ -239,15 +239,18 @@ pub fn cdf_chart(
     root.present().map_err(|e| plot_err(path, e))
 }
 
+/// A named set of points drawn in palette colour `.2`: `(name, points, colour)`.
+pub type PointSet = (String, Vec<(f64, f64)>, usize);
+
 /// A top view: map nodes as grey dots coloured by field magnitude, and
 /// tracks and point sets on top.
 pub struct TopView<'a> {
     /// Map nodes `(x, y, |B|)`.
     pub nodes: &'a [(f64, f64, f64)],
-    /// Polylines `(name, points, colour index)`.
-    pub tracks: Vec<(String, Vec<(f64, f64)>, usize)>,
-    /// Marker sets `(name, points, colour index)`.
-    pub markers: Vec<(String, Vec<(f64, f64)>, usize)>,
+    /// Polylines.
+    pub tracks: Vec<PointSet>,
+    /// Marker sets.
+    pub markers: Vec<PointSet>,
 }
 
 /// Draws a [`TopView`] as a PNG with equal axis scales.

@@ -1074,6 +1074,7 @@ mod tests {
                 votes: 0,
                 cluster_size: 0,
                 runner_up: 0,
+                confidence: None,
             })
             .collect();
         let al = solve(&a, &b, &windows, &results, &params, &options);

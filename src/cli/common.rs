@@ -74,6 +74,13 @@ pub struct ParamArgs {
     /// Huber threshold of the refinement's robust loss (µT).
     #[arg(long, default_value_t = Params::default().huber)]
     pub huber: f64,
+    /// Report `none` for windows whose probability of being correct is below
+    /// this (0: keep every cluster, as the paper does).
+    #[arg(long, default_value_t = Params::default().min_confidence)]
+    pub min_confidence: f64,
+    /// A confidence model (JSON from `maght calibrate`) [default: built in].
+    #[arg(long)]
+    pub confidence_model: Option<std::path::PathBuf>,
 }
 
 /// Which method localizes the windows.
@@ -162,6 +169,21 @@ impl ParamArgs {
             stride: self.stride,
             refine: self.refine == Switch::On,
             huber: self.huber,
+            min_confidence: self.min_confidence,
+            confidence_model: match &self.confidence_model {
+                None => maght::confidence::ConfidenceModel::default(),
+                Some(path) => {
+                    let text =
+                        std::fs::read_to_string(path).map_err(|e| maght::Error::io(path, e))?;
+                    serde_json::from_str(&text).map_err(|e| {
+                        maght::Error::parse(
+                            path,
+                            e.line() as u64,
+                            format!("not a confidence model: {e}"),
+                        )
+                    })?
+                }
+            },
         };
         p.validate()?;
         Ok(p)

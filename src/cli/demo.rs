@@ -85,7 +85,14 @@ pub fn run(args: DemoArgs, ui: &Ui) -> Result<()> {
         .map(|k| localizer.prepare(&recording.window(k, &params)))
         .collect();
     let t = Instant::now();
-    let found = backend.localizer.locate_batch(&windows)?;
+    let mut found = backend.localizer.locate_batch(&windows)?;
+    maght::confidence::decide(
+        &mut found,
+        &[],
+        &[],
+        &params.confidence_model,
+        params.min_confidence,
+    );
     let batch_s = t.elapsed().as_secs_f64();
     results::write_results(&args.out.join("results.csv"), &found)?;
     tum::write_tum(
@@ -136,7 +143,7 @@ pub fn run(args: DemoArgs, ui: &Ui) -> Result<()> {
         windows: r.evaluated,
         found: r.found,
         recall: f64::NAN,
-        precision: r.precision,
+        precision: if r.found == 0 { f64::NAN } else { r.precision },
         median_translation: f64::NAN,
         median_yaw_deg: f64::NAN,
         ms_per_window: ms,

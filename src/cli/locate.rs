@@ -95,6 +95,13 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
         bar.inc(chunk.len() as u64);
     }
     bar.finish_and_clear();
+    maght::confidence::decide(
+        &mut out,
+        &[],
+        &[],
+        &params.confidence_model,
+        params.min_confidence,
+    );
     let locate_s = t_locate.elapsed().as_secs_f64();
     results::write_results(&args.out, &out)?;
     if let Some(path) = &args.tum_out {

@@ -3,6 +3,7 @@
 mod align;
 mod batch;
 mod bench;
+mod calibrate;
 mod campaign;
 mod common;
 mod demo;
@@ -42,6 +43,9 @@ enum Command {
     /// Throughput of the CPU and GPU paths over map and batch sizes.
     #[command(allow_negative_numbers = true)]
     Bench(bench::BenchArgs),
+    /// Fit the confidence model and the rejection threshold on simulated buildings.
+    #[command(allow_negative_numbers = true)]
+    Calibrate(calibrate::CalibrateArgs),
     /// The paper's experiments on simulated buildings: sweep window lengths and methods.
     #[command(allow_negative_numbers = true)]
     Campaign(campaign::CampaignArgs),
@@ -65,6 +69,7 @@ pub fn main() -> ExitCode {
         Command::Locate(args) => locate::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Batch(args) => batch::run(args, &ui),
         Command::Bench(args) => bench::run(args, &ui).map(|()| ExitCode::SUCCESS),
+        Command::Calibrate(args) => calibrate::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Campaign(args) => campaign::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Eval(args) => eval::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Align(args) => align::run(args, &ui).map(|()| ExitCode::SUCCESS),

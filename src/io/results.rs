@@ -13,7 +13,17 @@ use std::path::Path;
 pub const REQUIRED: &[&str] = &["window", "t_start", "t_end", "status", "x", "y", "z", "yaw"];
 
 /// The diagnostic columns maght adds after the required ones.
-pub const EXTRA: &[&str] = &["samples", "votes", "cluster_size", "runner_up"];
+pub const EXTRA: &[&str] = &[
+    "samples",
+    "votes",
+    "cluster_size",
+    "runner_up",
+    "score",
+    "confidence",
+    "inlier_fraction",
+    "residual_rms",
+    "coverage",
+];
 
 /// One line of a results file, as `eval` reads it.
 #[derive(Debug, Clone, Copy, PartialEq)]
