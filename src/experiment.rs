@@ -174,14 +174,43 @@ pub fn localize(
             Ok((results, ms))
         }
         Method::Pf(particles) => {
-            let pf = PfParams {
-                particles,
-                ..PfParams::default()
+            // The particle filter is a 2-D method at a fixed walking height.
+            // It is given the true height of each window (the mean of its
+            // ground truth, to 5 cm), an advantage MagHT does not get: one
+            // filter per height, each window run by the filter of its own.
+            let height_of = |k: usize| {
+                let w = recording.window(k, params);
+                let zs: Vec<f64> = sim
+                    .query
+                    .ground_truth
+                    .poses
+                    .iter()
+                    .filter(|p| p.t >= w.t_start && p.t <= w.t_end)
+                    .map(|p| p.position.z)
+                    .collect();
+                let z = zs.iter().sum::<f64>() / zs.len().max(1) as f64;
+                (z / 0.05).round() as i64
             };
-            let filter = ParticleFilter::new(&sim.map, params, pf)?;
-            let windows = filter.locate_all(&recording);
-            let ms = 1e3 * windows.iter().map(|w| w.elapsed.as_secs_f64()).sum::<f64>()
-                / n.max(1) as f64;
+            let heights: Vec<i64> = (0..n).into_par_iter().map(height_of).collect();
+            let mut distinct = heights.clone();
+            distinct.sort_unstable();
+            distinct.dedup();
+            let mut slots: Vec<Option<crate::pf::PfWindow>> = vec![None; n];
+            for h in distinct {
+                let pf = PfParams {
+                    particles,
+                    height: Some(h as f64 * 0.05),
+                    ..PfParams::default()
+                };
+                let filter = ParticleFilter::new(&sim.map, params, pf)?;
+                let ks: Vec<usize> = (0..n).filter(|&k| heights[k] == h).collect();
+                let done: Vec<_> = ks.par_iter().map(|&k| filter.locate_window(&recording, k)).collect();
+                for (k, w) in ks.into_iter().zip(done) {
+                    slots[k] = Some(w);
+                }
+            }
+            let windows: Vec<crate::pf::PfWindow> = slots.into_iter().flatten().collect();
+            let ms = 1e3 * windows.iter().map(|w| w.elapsed.as_secs_f64()).sum::<f64>() / n.max(1) as f64;
             Ok((windows.into_iter().map(|w| w.result).collect(), ms))
         }
     }
