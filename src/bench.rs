@@ -12,15 +12,15 @@
 //! the walk has.
 
 use crate::error::Result;
-use crate::fixtures::{random_transform, to_odometry, walk};
+use crate::fixtures::{random_transform, slab_dipoles, to_odometry, walk};
 use crate::gpu::{GpuLocalizer, StageTimes};
 use crate::localizer::{CpuStageTimes, Localizer, PreparedWindow};
 use crate::map::{MagneticMap, bco_lattice};
 use crate::params::Params;
 use crate::recording::{MagSample, Recording};
-use crate::sim::field::{DEFAULT_NEAR_RADIUS, Dipole, SourceField};
+use crate::sim::field::{DEFAULT_NEAR_RADIUS, SourceField};
 use nalgebra::{UnitQuaternion, Vector3};
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::path::Path;
@@ -52,21 +52,7 @@ pub fn scene(
     let size = (nodes as f64 / NODES_PER_M2).sqrt().max(4.0);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n_dipoles = (size * size / 10.0).round() as usize;
-    let dipoles = (0..n_dipoles)
-        .map(|_| {
-            let z = if rng.random_bool(0.5) { -0.3 } else { 3.3 };
-            let dir = Vector3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            )
-            .normalize();
-            Dipole {
-                position: Vector3::new(rng.random_range(0.0..size), rng.random_range(0.0..size), z),
-                moment: dir * rng.random_range(100.0..600.0),
-            }
-        })
-        .collect();
+    let dipoles = slab_dipoles(&mut rng, size, n_dipoles);
     let field = SourceField::new(
         Vector3::new(19.0, 2.0, -44.0),
         dipoles,

@@ -183,9 +183,8 @@ pub fn localize(
                 let zs: Vec<f64> = sim
                     .query
                     .ground_truth
-                    .poses
+                    .between(w.t_start, w.t_end)
                     .iter()
-                    .filter(|p| p.t >= w.t_start && p.t <= w.t_end)
                     .map(|p| p.position.z)
                     .collect();
                 let z = zs.iter().sum::<f64>() / zs.len().max(1) as f64;
@@ -204,13 +203,17 @@ pub fn localize(
                 };
                 let filter = ParticleFilter::new(&sim.map, params, pf)?;
                 let ks: Vec<usize> = (0..n).filter(|&k| heights[k] == h).collect();
-                let done: Vec<_> = ks.par_iter().map(|&k| filter.locate_window(&recording, k)).collect();
+                let done: Vec<_> = ks
+                    .par_iter()
+                    .map(|&k| filter.locate_window(&recording, k))
+                    .collect();
                 for (k, w) in ks.into_iter().zip(done) {
                     slots[k] = Some(w);
                 }
             }
             let windows: Vec<crate::pf::PfWindow> = slots.into_iter().flatten().collect();
-            let ms = 1e3 * windows.iter().map(|w| w.elapsed.as_secs_f64()).sum::<f64>() / n.max(1) as f64;
+            let ms = 1e3 * windows.iter().map(|w| w.elapsed.as_secs_f64()).sum::<f64>()
+                / n.max(1) as f64;
             Ok((windows.into_iter().map(|w| w.result).collect(), ms))
         }
     }

@@ -35,7 +35,18 @@ pub struct Scenario {
 /// Earth's field (19, 2, −44) µT as background.
 pub fn dipole_field(seed: u64, size: f64, n: usize) -> DipoleField {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let dipoles = (0..n)
+    let dipoles = slab_dipoles(&mut rng, size, n);
+    DipoleField {
+        background: Vector3::new(19.0, 2.0, -44.0),
+        dipoles,
+    }
+}
+
+/// `n` dipoles of 100–600 A·m², random direction, uniformly placed over
+/// `[0, size]²` in the floor (z = −0.3) or ceiling (z = 3.3) slab: the
+/// steel of the fixtures and of `maght bench`'s synthetic rooms.
+pub fn slab_dipoles(rng: &mut ChaCha8Rng, size: f64, n: usize) -> Vec<Dipole> {
+    (0..n)
         .map(|_| {
             let z = if rng.random_bool(0.5) { -0.3 } else { 3.3 };
             let dir = Vector3::new(
@@ -49,11 +60,7 @@ pub fn dipole_field(seed: u64, size: f64, n: usize) -> DipoleField {
                 moment: dir * rng.random_range(100.0..600.0),
             }
         })
-        .collect();
-    DipoleField {
-        background: Vector3::new(19.0, 2.0, -44.0),
-        dipoles,
-    }
+        .collect()
 }
 
 /// The field sampled on the BCO lattice of step `lambda` over the box

@@ -33,6 +33,14 @@ impl Trajectory {
         Some((self.poses.first()?.t, self.poses.last()?.t))
     }
 
+    /// The poses with `t0 <= t <= t1`, found by binary search (the poses
+    /// are in time order), so that scoring a million windows stays linear.
+    pub fn between(&self, t0: f64, t1: f64) -> &[StampedPose] {
+        let lo = self.poses.partition_point(|p| p.t < t0);
+        let hi = self.poses.partition_point(|p| p.t <= t1);
+        &self.poses[lo..hi.max(lo)]
+    }
+
     /// The pose at time `t`, interpolated linearly in position and by slerp
     /// in rotation between the two surrounding poses; `None` outside the span.
     pub fn interpolate(&self, t: f64) -> Option<StampedPose> {
@@ -75,6 +83,34 @@ impl Trajectory {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn between_equals_a_linear_filter() {
+        let poses: Vec<StampedPose> = (0..50)
+            .map(|i| StampedPose {
+                t: i as f64 * 0.1,
+                position: Vector3::new(i as f64, 0.0, 0.0),
+                rotation: UnitQuaternion::identity(),
+            })
+            .collect();
+        let traj = Trajectory::new(poses.clone());
+        for &(t0, t1) in &[
+            (0.0, 4.9),
+            (0.1, 0.1),
+            (0.15, 1.05),
+            (-1.0, 0.3),
+            (4.0, 9.0),
+            (2.0, 1.0),
+            (6.0, 7.0),
+        ] {
+            let linear: Vec<StampedPose> = poses
+                .iter()
+                .copied()
+                .filter(|p| p.t >= t0 && p.t <= t1)
+                .collect();
+            assert_eq!(traj.between(t0, t1), &linear[..], "[{t0}, {t1}]");
+        }
+    }
 
     #[test]
     fn interpolation_is_linear_and_slerped() {

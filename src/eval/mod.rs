@@ -21,6 +21,7 @@ use crate::trajectory::Trajectory;
 use crate::transform::{GravityTransform, angle_diff};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Vector3;
+use rayon::prelude::*;
 use serde::Serialize;
 
 pub use metrics::Stats;
@@ -134,7 +135,7 @@ pub fn true_transform(
     let mut times = vec![t_start];
     times.extend(
         odometry
-            .poses
+            .between(t_start, t_end)
             .iter()
             .map(|p| p.t)
             .filter(|&t| t > t_start && t < t_end),
@@ -173,8 +174,10 @@ pub fn evaluate(
         ImmutableKdTree::<f64, 3>::new_from_slice(&pts).expect("map size checked on read")
     });
     let r2 = options.inside_radius * options.inside_radius;
+    // Windows are scored independently; `par_iter().collect()` keeps their
+    // order, so the report does not depend on the thread count.
     let evals: Vec<WindowEval> = results
-        .iter()
+        .par_iter()
         .map(|r| {
             // The point the error is measured at rides along with the truth;
             // a window whose last sample the odometry does not cover cannot
@@ -191,9 +194,8 @@ pub fn evaluate(
                 (None, Some(_)) => true,
                 (Some(tree), Some(_)) => {
                     let gt: Vec<Vector3<f64>> = ground_truth
-                        .poses
+                        .between(r.t_start, r.t_end)
                         .iter()
-                        .filter(|p| p.t >= r.t_start && p.t <= r.t_end)
                         .map(|p| p.position)
                         .collect();
                     let covered = gt
