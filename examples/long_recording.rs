@@ -19,7 +19,15 @@ fn main() -> maght::Result<()> {
     let scenario = room(1, 20.0, seconds, random_transform(2, 100.0));
     write_files(&scenario, &dir)?;
     let manifest = dir.join("runs.csv");
-    std::fs::write(&manifest, "name,odometry,mag,ground_truth\nlong,odo.tum,mag.csv,gt.tum\n").map_err(|e| maght::Error::io(&manifest, e))?;
-    println!("wrote {} ({} magnetometer samples)", dir.display(), scenario.mag.len());
+    std::fs::write(
+        &manifest,
+        "name,odometry,mag,ground_truth\nlong,odo.tum,mag.csv,gt.tum\n",
+    )
+    .map_err(|e| maght::Error::io(&manifest, e))?;
+    println!(
+        "wrote {} ({} magnetometer samples)",
+        dir.display(),
+        scenario.mag.len()
+    );
     Ok(())
 }

@@ -14,19 +14,26 @@
 //! as the GPU backend is built into `open_backend`; until then (or where no
 //! adapter exists) they skip with the reason ([`gpu_available`]), and with
 //! `MAGHT_REQUIRE_GPU=1` they fail instead.
+//!
+//! The `simulator_*` tests take their pairs from the building simulator's
+//! scenes (`maght simulate`; [`scene_pair`]): the scene's true field over
+//! the volume it maps, cut into two maps, each on its own lattice in its
+//! own random frame.
 
 use maght::GravityTransform;
 use maght::align::fixtures::{
-    BAND, FLOOR_HEIGHT, Footprint, MapPair, PAIR_BUILDING, building, overlapping_pair,
-    pair_at_heights, pair_disc, sample_map, two_floor_building,
+    BAND, FLOOR_HEIGHT, Footprint, MapPair, PAIR_BUILDING, SceneRegion, building, overlapping_pair,
+    pair_at_heights, pair_disc, sample_map, scene_pair, scene_pair_from, two_floor_building,
 };
 use maght::fixtures::random_transform;
 use maght::io::map_csv;
+use maght::sim::scene::{Scene, SceneKind};
 use maght::transform::angle_diff;
 use nalgebra::Vector3;
 use serde_json::Value;
 use std::path::Path;
 use std::process::{Command, Output};
+use std::sync::OnceLock;
 
 fn maght(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_maght"))
@@ -583,4 +590,120 @@ fn merge_without_std_averages_the_two_fields_in_a_frame() {
     for q in &m.positions[a.map.len()..] {
         assert!(a.nearest(q).1 > 0.4);
     }
+}
+
+/// The simulator's scenes (seed 1), built once per test binary.
+fn scene(kind: SceneKind) -> &'static Scene {
+    static ATRIUM: OnceLock<Scene> = OnceLock::new();
+    static CORRIDOR: OnceLock<Scene> = OnceLock::new();
+    let cell = match kind {
+        SceneKind::Atrium => &ATRIUM,
+        SceneKind::Corridor => &CORRIDOR,
+        SceneKind::Offices => unreachable!("the tests use the atrium and the corridor"),
+    };
+    cell.get_or_init(|| Scene::build(kind, 1))
+}
+
+/// Aligns pairs of the simulator scene `kind` with 30, 60 and 100 % of B
+/// inside A (1 µT of noise per component on both maps), with the extra
+/// `maght align` arguments `extra`.
+fn case_simulator_recovers_transform(kind: SceneKind, backend: &str, extra: &[&str]) {
+    for (seed, overlap) in [(31, 0.3), (32, 0.6), (33, 1.0)] {
+        let pair = scene_pair(scene(kind), overlap, 1.0, seed);
+        assert!(
+            (pair.overlap - overlap).abs() < 0.05,
+            "{kind:?}: fixture overlap {} for {overlap}",
+            pair.overlap
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let (json, o) = align_pair(dir.path(), &pair, backend, extra);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v = json.unwrap();
+        assert_eq!(v["overlap"], true, "{kind:?}, overlap {overlap}: {v:#}");
+        let (et, ey) = errors(&pose(&v), &pair.a_from_b, &centroid(&pair.b.positions));
+        assert!(
+            et < 0.1 && ey < 0.5,
+            "{kind:?}, overlap {overlap}: error {et:.4} m, {ey:.3}° ({v:#})"
+        );
+        let frac = v["overlap_fraction_b"].as_f64().unwrap();
+        assert!(
+            (frac - pair.overlap).abs() < 0.1,
+            "{kind:?}: overlap_fraction_b {frac} for {}",
+            pair.overlap
+        );
+    }
+}
+
+/// The atrium with `--max-residual-ratio 1`: with the default 0.5 the
+/// residual test rejects the right transform of two of these three pairs
+/// (found within 2 cm and 0.06°, residual ratio 0.88 and 0.87 at 30 and
+/// 60 %; 0.33 at 100 %). The residual RMS over the overlap (10–17 µT here
+/// against ≤ 1 µT of noise) is the two field models' interpolation error
+/// where the hall's sources are close, not noise, and it does not fall with
+/// the noise (docs/align_results.md, "Simulator scene pairs"). The other
+/// tests of the decision still run at their defaults.
+#[test]
+fn simulator_atrium_recovers_transform_at_30_60_100_percent_overlap_cpu() {
+    case_simulator_recovers_transform(SceneKind::Atrium, "cpu", &["--max-residual-ratio", "1"]);
+}
+
+#[test]
+fn simulator_corridor_recovers_transform_at_30_60_100_percent_overlap_cpu() {
+    case_simulator_recovers_transform(SceneKind::Corridor, "cpu", &[]);
+}
+
+/// Another building (the atrium against the corridor building's ground
+/// floor) and another storey (the corridor's storeys 1 and 2, 3.5 m apart:
+/// the same building's sources, the slab between them seen by both).
+#[test]
+fn simulator_other_building_and_other_floor_have_no_overlap_cpu() {
+    let storey = |f: usize| SceneRegion {
+        floor: Some(f),
+        ..SceneRegion::ALL
+    };
+    let (atrium, corridor) = (scene(SceneKind::Atrium), scene(SceneKind::Corridor));
+    let other_building = scene_pair_from(atrium, &SceneRegion::ALL, corridor, &storey(0), 1.0, 41);
+    let other_floor = scene_pair_from(corridor, &storey(1), corridor, &storey(2), 1.0, 42);
+    assert_eq!(other_floor.overlap, 0.0);
+    for (name, pair) in [("building", other_building), ("floor", other_floor)] {
+        assert!(pair.a.len() > 1000 && pair.b.len() > 1000, "other {name}");
+        let dir = tempfile::tempdir().unwrap();
+        let (json, o) = align_pair(dir.path(), &pair, "cpu", &[]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v = json.unwrap();
+        assert_eq!(v["overlap"], false, "other {name}: {v:#}");
+        assert!(v["x"].is_null() && v["reason"].is_string(), "other {name}");
+        assert!(
+            v["confidence"].as_f64().unwrap() < 0.3,
+            "other {name}: {v:#}"
+        );
+    }
+}
+
+/// The GPU backend on a simulator pair: the same ALIGN.json as the CPU,
+/// and the right transform (64 probes: a software adapter is slow).
+#[test]
+fn simulator_gpu_matches_cpu() {
+    if !gpu_available("simulator_gpu_matches_cpu") {
+        return;
+    }
+    let pair = scene_pair(scene(SceneKind::Atrium), 0.6, 1.0, 34);
+    let (gpu_dir, cpu_dir) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let (gpu, o) = align_pair(gpu_dir.path(), &pair, "gpu", &["--probes", "64"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (cpu, o) = align_pair(cpu_dir.path(), &pair, "cpu", &["--probes", "64"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let strip = |v: Value| {
+        let mut v = comparable(v);
+        if let Some(m) = v.as_object_mut() {
+            m.remove("map_a");
+            m.remove("map_b");
+        }
+        v
+    };
+    let (gpu, cpu) = (strip(gpu.unwrap()), strip(cpu.unwrap()));
+    assert_eq!(gpu, cpu);
+    assert_eq!(cpu["overlap"], true, "{cpu:#}");
+    let (et, ey) = errors(&pose(&cpu), &pair.a_from_b, &centroid(&pair.b.positions));
+    assert!(et < 0.1 && ey < 0.5, "error {et:.4} m, {ey:.3}°");
 }
