@@ -204,13 +204,17 @@ pub fn localize(
                 };
                 let filter = ParticleFilter::new(&sim.map, params, pf)?;
                 let ks: Vec<usize> = (0..n).filter(|&k| heights[k] == h).collect();
-                let done: Vec<_> = ks.par_iter().map(|&k| filter.locate_window(&recording, k)).collect();
+                let done: Vec<_> = ks
+                    .par_iter()
+                    .map(|&k| filter.locate_window(&recording, k))
+                    .collect();
                 for (k, w) in ks.into_iter().zip(done) {
                     slots[k] = Some(w);
                 }
             }
             let windows: Vec<crate::pf::PfWindow> = slots.into_iter().flatten().collect();
-            let ms = 1e3 * windows.iter().map(|w| w.elapsed.as_secs_f64()).sum::<f64>() / n.max(1) as f64;
+            let ms = 1e3 * windows.iter().map(|w| w.elapsed.as_secs_f64()).sum::<f64>()
+                / n.max(1) as f64;
             Ok((windows.into_iter().map(|w| w.result).collect(), ms))
         }
     }

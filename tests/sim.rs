@@ -657,3 +657,48 @@ fn scenes_are_found_by_name() {
     let err = Scene::by_name("mall", 1).unwrap_err().to_string();
     assert!(err.contains("corridor, atrium or offices"), "{err}");
 }
+
+/// Horizontal distances (m) from the query walk (2 Hz) to the survey walk
+/// (10 Hz) of scene `kind`, seed 1, normal mode.
+fn query_to_survey(kind: SceneKind) -> Vec<f64> {
+    let scene = Scene::build(kind, 1);
+    let survey: Vec<[f64; 2]> = scene
+        .survey_walk(Mode::Normal)
+        .unwrap()
+        .sample(10.0)
+        .iter()
+        .map(|p| [p.position.x, p.position.y])
+        .collect();
+    let tree = ImmutableKdTree::<f64, 2>::new_from_slice(&survey).unwrap();
+    scene
+        .query_walk(Mode::Normal, kind.default_duration())
+        .unwrap()
+        .sample(2.0)
+        .iter()
+        .map(|p| {
+            tree.query(&[p.position.x, p.position.y])
+                .nearest_one::<SquaredEuclidean<f64>>()
+                .execute()
+                .distance
+                .sqrt()
+        })
+        .collect()
+}
+
+/// A GP map is only as good as the survey is dense where the query walks:
+/// its error grows from 0.6 µT at the walk to 2–3 µT 0.4 m away and 5–8 µT
+/// at 0.8 m (`examples/gp_diagnose.rs`). The atrium's lawnmower with lanes
+/// 2.5 m apart left the query a median 0.57 m from it (GP-map recall 0.01);
+/// the corridor's single lap left 10 % of it more than 0.19 m away.
+#[test]
+fn surveys_pass_close_to_where_the_query_walks() {
+    let atrium = query_to_survey(SceneKind::Atrium);
+    let median = percentile(atrium.clone(), 0.5);
+    assert!(
+        median < 0.45,
+        "atrium: query a median {median:.2} m from the survey"
+    );
+    let corridor = query_to_survey(SceneKind::Corridor);
+    let p90 = percentile(corridor, 0.9);
+    assert!(p90 < 0.16, "corridor: query p90 {p90:.2} m from the survey");
+}

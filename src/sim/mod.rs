@@ -17,8 +17,9 @@
 //!   like the slowly varying error of a Gaussian-process map) and a white
 //!   one (σ 0.3 µT per axis);
 //! - the **survey** (`mapping/`): a dense walk over the mapped area (every
-//!   walkway there and back weaving ±0.55 m across it, or the atrium's
-//!   lawnmower, the sensor height sweeping 1.3–1.9 m) with true poses in
+//!   walkway there and back, twice, weaving ±0.55 m across it, or the
+//!   atrium's lawnmower with lanes 1.25 m apart, the sensor height sweeping
+//!   1.3–1.9 m) with true poses in
 //!   `w` and body-frame magnetometer samples, the input of a map builder;
 //! - the **query**: a walk with a head-mounted sensor (see [`walk`]), as
 //!   drifting odometry in a random gravity frame `a` (see [`odometry`]),

@@ -11,7 +11,7 @@
 //!   paper's test sequence), taking the stairs between floors.
 //! - `atrium`: like the paper's *atrium*, a 40 × 30 m open hall (1 200 m²)
 //!   with a 9 m ceiling and twelve 0.6 m columns over a car park, mapped by
-//!   a lawnmower survey along x (lanes 2.5 m apart); the query crosses the
+//!   a lawnmower survey along x (lanes 1.25 m apart); the query crosses the
 //!   lanes at 30–90°. A wing north of the hall (a corridor and four rooms)
 //!   is the unmapped area. ≈ 13 900 map nodes. Default query: 210 s,
 //!   ≈ 240 m (the paper's).
@@ -516,16 +516,33 @@ impl Scene {
     }
 
     /// The survey walk of `mode`: every walkway of the mapped zones there
-    /// and back (or the atrium's lawnmower), weaving across corridors.
+    /// and back, twice (or the atrium's lawnmower), weaving across corridors.
     /// Fails only on a scene bug (a route leaving walkable space).
     pub fn survey_walk(&self, mode: Mode) -> Result<Walk> {
         let zones = &self.zones(mode).mapped;
         let route = match &self.survey {
-            SurveyPlan::Graph => self.graph.cover_route(zones),
+            // Two laps of every walkway there and back: one lap leaves the
+            // GP map with 1.5–2.5 µT median error 0.2–0.4 m off the walk, and
+            // the query walks there (`examples/gp_diagnose.rs`); the second
+            // lap's weave falls elsewhere across the walkway.
+            SurveyPlan::Graph => {
+                let mut route = self.graph.cover_route(zones);
+                let lap = route.clone();
+                if lap.first() == lap.last() {
+                    route.extend(lap.into_iter().skip(1));
+                }
+                route
+            }
             SurveyPlan::Route(r) => r.clone(),
         };
+        let mut style = WalkStyle::survey();
+        if matches!(self.survey, SurveyPlan::Route(_)) {
+            // A lawnmower's lanes already cover the hall evenly; weaving
+            // would open gaps of up to twice its amplitude between them.
+            style.weave = 0.0;
+        }
         let mut r = rng(self.seed, Stream::MappingWalk);
-        walk::plan(&self.building, &route, &WalkStyle::survey(), &mut r, None)
+        walk::plan(&self.building, &route, &style, &mut r, None)
     }
 
     /// The query walk of `mode`, `duration` seconds long: a random walk
@@ -1587,7 +1604,17 @@ fn atrium(s: &mut Sources) -> SceneParts {
             s.movable(kind, Vector3::new(x, y, height), sigma, induced, 0);
         }
     }
-    let lanes: Vec<f64> = (0..12).map(|l| 1.25 + 2.5 * l as f64).collect();
+    // Lanes 1.25 m apart, walked without the weave (no point of the hall
+    // is more than about 0.65 m from the survey), except on the column rows
+    // (y = 7.5, 15, 22.5), which the lanes 1.25 m either side cover
+    // (extra lanes 0.75 m from the columns made the map worse: the field
+    // there is too rough for the paper's 1.3 m length scale). At
+    // 2.5 m the GP map's error reached 4–8 µT between the lanes, where the
+    // query walks (`examples/gp_diagnose.rs`).
+    let lanes: Vec<f64> = (1..24)
+        .map(|l| 1.25 * l as f64)
+        .filter(|y| ![7.5, 15.0, 22.5].contains(y))
+        .collect();
     let mut route = Vec::new();
     for (l, &y) in lanes.iter().enumerate() {
         let (a, c) = if l % 2 == 0 {
