@@ -38,14 +38,22 @@ pub enum Scale {
     Log,
 }
 
-/// Colours of the series, in order (colour-blind friendly).
-const PALETTE: [RGBColor; 6] = [
+/// Colours of the series, in order: the colour-blind friendly Okabe–Ito
+/// set first, then darker tones, so that `maght bench`'s twelve series
+/// (three backends × four map sizes) each get their own.
+const PALETTE: [RGBColor; 12] = [
     RGBColor(0, 114, 178),
     RGBColor(213, 94, 0),
     RGBColor(0, 158, 115),
     RGBColor(204, 121, 167),
     RGBColor(230, 159, 0),
     RGBColor(86, 180, 233),
+    RGBColor(0, 0, 0),
+    RGBColor(117, 112, 179),
+    RGBColor(102, 166, 30),
+    RGBColor(166, 118, 29),
+    RGBColor(231, 41, 138),
+    RGBColor(128, 128, 128),
 ];
 
 /// The colour of series `i`.
