@@ -11,7 +11,7 @@
 //!     [--overlaps 0.2,0.3,0.45,0.6,0.8,1] [--noises 0,0.5,1,2] [--only-overlaps]
 //! cargo run --release --example align_sweep -- --scene atrium|corridor [--trials 3]
 //!     [--overlaps 0.1,0.2,0.3,0.45,0.6,0.8,1] [--noises 0,1,2] [--only-overlaps] [--no-gpu]
-//!     [--max-residual-ratio 0.5]
+//!     [--max-residual-ratio 0.3]
 //! ```
 //!
 //! With `--scene` the pairs come from the building simulator instead
@@ -179,7 +179,7 @@ fn main() {
                 if verbose {
                     eprintln!(
                         "overlap {overlap} noise {noise} seed {seed}: {:?} err {:?} found {} \
-                         agreeing {} ({} of {} inside) competing {} ratio {:?} conf {:.3}",
+                         agreeing {} ({} of {} inside) competing {} ratio {:?} median ratio {:?} conf {:.3}",
                         al.reason,
                         errors(&t),
                         al.found,
@@ -188,6 +188,7 @@ fn main() {
                         al.probes_inside,
                         al.competing,
                         al.residual_ratio(),
+                        al.residual_median.zip(al.field_spread).map(|(m, s)| m / s),
                         al.confidence
                     );
                 }
@@ -267,7 +268,7 @@ fn main() {
                 if verbose {
                     eprintln!(
                         "{case} noise {noise} seed {seed}: {:?} found {} agreeing {} ({} of {} \
-                         inside) competing {} ratio {:?} conf {:.3}",
+                         inside) competing {} ratio {:?} median ratio {:?} conf {:.3}",
                         al.reason,
                         al.found,
                         al.agreeing,
@@ -275,6 +276,7 @@ fn main() {
                         al.probes_inside,
                         al.competing,
                         al.residual_ratio(),
+                        al.residual_median.zip(al.field_spread).map(|(m, s)| m / s),
                         al.confidence,
                     );
                 }
@@ -380,7 +382,7 @@ fn scene_sweep(
                 if verbose {
                     eprintln!(
                         "overlap {overlap} noise {noise} seed {seed}: {:?} err {:?} found {} \
-                         agreeing {} ({} of {} inside) competing {} ratio {:?} conf {:.3}",
+                         agreeing {} ({} of {} inside) competing {} ratio {:?} median ratio {:?} conf {:.3}",
                         al.reason,
                         errors(&t),
                         al.found,
@@ -389,6 +391,7 @@ fn scene_sweep(
                         al.probes_inside,
                         al.competing,
                         al.residual_ratio(),
+                        al.residual_median.zip(al.field_spread).map(|(m, s)| m / s),
                         al.confidence
                     );
                 }
@@ -472,7 +475,7 @@ fn scene_negatives(trials: u64, noises: &[f64], options: &AlignOptions, verbose:
                 if verbose {
                     eprintln!(
                         "{case} noise {noise} seed {seed}: {:?} found {} agreeing {} ({} of {} \
-                         inside) competing {} ratio {:?} conf {:.3}",
+                         inside) competing {} ratio {:?} median ratio {:?} conf {:.3}",
                         al.reason,
                         al.found,
                         al.agreeing,
@@ -480,6 +483,7 @@ fn scene_negatives(trials: u64, noises: &[f64], options: &AlignOptions, verbose:
                         al.probes_inside,
                         al.competing,
                         al.residual_ratio(),
+                        al.residual_median.zip(al.field_spread).map(|(m, s)| m / s),
                         al.confidence,
                     );
                 }

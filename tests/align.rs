@@ -634,17 +634,13 @@ fn case_simulator_recovers_transform(kind: SceneKind, backend: &str, extra: &[&s
     }
 }
 
-/// The atrium with `--max-residual-ratio 1`: with the default 0.5 the
-/// residual test rejects the right transform of two of these three pairs
-/// (found within 2 cm and 0.06°, residual ratio 0.88 and 0.87 at 30 and
-/// 60 %; 0.33 at 100 %). The residual RMS over the overlap (10–17 µT here
-/// against ≤ 1 µT of noise) is the two field models' interpolation error
-/// where the hall's sources are close, not noise, and it does not fall with
-/// the noise (docs/align_results.md, "Simulator scene pairs"). The other
-/// tests of the decision still run at their defaults.
+/// The atrium, at the defaults. Its right alignments have a residual RMS
+/// of 10–17 µT (the two maps' field models disagree next to the hall's
+/// strong sources), which the earlier RMS-based test rejected for two of
+/// these three pairs; the median-based one accepts them.
 #[test]
 fn simulator_atrium_recovers_transform_at_30_60_100_percent_overlap_cpu() {
-    case_simulator_recovers_transform(SceneKind::Atrium, "cpu", &["--max-residual-ratio", "1"]);
+    case_simulator_recovers_transform(SceneKind::Atrium, "cpu", &[]);
 }
 
 #[test]

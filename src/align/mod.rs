@@ -63,22 +63,25 @@
 //!      out of many (in the sweep: ≥ 0.64 against ≤ 0.24);
 //!    - at least `--min-overlap-nodes` (30) of B's nodes lie inside A with a
 //!      residual below `--inlier-residual` (6 µT);
-//!    - the residual RMS is at most `--max-residual-ratio` (0.5) times the
-//!      field spread over the overlap, `sqrt((var_A + var_B) / 2)` of the
-//!      two maps' field vectors there. Two unrelated fields give a ratio of
-//!      at least √2 whatever the noise, a right alignment noise over spread
-//!      (≤ 0.41 at 2 µT of noise in the sweep, against ≥ 0.63 for the
-//!      closest wrong candidate, on the floor above, whose field shares the
-//!      sources in the slab between the floors). Comparing with the field's own
-//!      variation needs no noise model; when both maps carry a `std` column
-//!      the noise-only expectation of the node residual is reported beside
-//!      it.
+//!    - the **median** residual is at most `--max-residual-ratio` (0.3)
+//!      times the field spread over the overlap, `sqrt((var_A + var_B) / 2)`
+//!      of the two maps' field vectors there. Two unrelated fields give a
+//!      ratio of about 1.2 whatever the noise (√2 for the RMS), a right
+//!      alignment noise over spread (≤ 0.25 at 2 µT of noise in the sweeps,
+//!      against ≥ 0.39 for the closest wrong candidate, on the floor above,
+//!      whose field shares the sources in the slab between the floors). The
+//!      median, not the RMS: next to strong sources the two maps' local
+//!      field models disagree by 10–20 µT over a few nodes, which put the RMS
+//!      ratio of right atrium alignments at 0.5–0.9 (their median ratio:
+//!      ≤ 0.1). Comparing with the field's own variation needs no noise
+//!      model; when both maps carry a `std` column the noise-only
+//!      expectation of the node residual is reported beside it.
 //! 5. **Confidence**: `(1 − e^(−K_in/m)) · K/(K + R) · f · max(0, 1 − ρ/√2)`
 //!    with K agreeing probes, K_in of them inside A, m = `--min-agreeing`,
 //!    R the competing consensus, f the agreeing fraction inside A and ρ the
 //!    residual ratio: it grows with the evidence and falls with ambiguity,
 //!    with probes the transform fails to explain, and with a fit no better
-//!    than chance (ρ = √2). A score in [0, 1], not a calibrated
+//!    than chance (ρ ≈ 1.2–1.4). A score in [0, 1], not a calibrated
 //!    probability, computed for the candidate whatever the decision (a
 //!    consistent but thin candidate — a sliver of overlap too narrow to
 //!    hold five whole probes — scores about 0.2 and is still rejected); the
@@ -160,7 +163,7 @@ pub struct AlignOptions {
     /// Fewest agreeing probes, among those the transform puts inside A,
     /// per probe put inside A.
     pub min_agreeing_fraction: f64,
-    /// Largest accepted residual RMS over the field spread.
+    /// Largest accepted median residual over the field spread.
     pub max_residual_ratio: f64,
     /// A node of B inside A is an inlier below this residual (µT).
     pub inlier_residual: f64,
@@ -180,7 +183,7 @@ impl Default for AlignOptions {
             min_agreeing: 5,
             ratio: 2.0,
             min_agreeing_fraction: 0.5,
-            max_residual_ratio: 0.5,
+            max_residual_ratio: 0.3,
             inlier_residual: 6.0,
             min_overlap_nodes: 30,
             max_refine_points: 4000,
@@ -464,6 +467,10 @@ pub struct Alignment {
     /// RMS over the nodes of B inside A of the difference between the two
     /// maps' field models there, `|B_A(T p_j) − Rz(ψ) B_B(p_j)|` (µT).
     pub residual_rms: Option<f64>,
+    /// Median over the same nodes of that difference (µT): unlike the RMS,
+    /// not dominated by the few nodes next to strong sources where the two
+    /// maps' local field models disagree most.
+    pub residual_median: Option<f64>,
     /// The same with B's raw node values, `|B_A(T p_j) − Rz(ψ) m_j|` (µT):
     /// the quantity `expected_residual_rms` predicts.
     pub node_residual_rms: Option<f64>,
@@ -489,9 +496,9 @@ impl Alignment {
         (self.probes_inside > 0).then(|| self.agreeing_inside as f64 / self.probes_inside as f64)
     }
 
-    /// `residual_rms / field_spread`, the fit quality the decision uses.
+    /// `residual_median / field_spread`, the fit quality the decision uses.
     pub fn residual_ratio(&self) -> Option<f64> {
-        match (self.residual_rms, self.field_spread) {
+        match (self.residual_median, self.field_spread) {
             (Some(r), Some(s)) if s > 0.0 => Some(r / s),
             _ => None,
         }
@@ -514,6 +521,7 @@ impl Alignment {
             overlap_fraction_b: 0.0,
             overlap_fraction_a: 0.0,
             residual_rms: None,
+            residual_median: None,
             node_residual_rms: None,
             field_spread: None,
             expected_residual_rms: None,
@@ -555,6 +563,7 @@ impl Serialize for Alignment {
             candidate: Option<Pose>,
             refined: bool,
             residual_rms: Option<f64>,
+            residual_median: Option<f64>,
             field_spread: Option<f64>,
             residual_ratio: Option<f64>,
             node_residual_rms: Option<f64>,
@@ -590,6 +599,7 @@ impl Serialize for Alignment {
             }),
             refined: self.refined,
             residual_rms: self.residual_rms,
+            residual_median: self.residual_median,
             field_spread: self.field_spread,
             residual_ratio: self.residual_ratio(),
             node_residual_rms: self.node_residual_rms,
@@ -622,6 +632,20 @@ pub fn align(
 
 /// The R⁵ image of `a_from_b` evaluated at `pivot` (in B), relative to
 /// `offset` (in A) so that f32 keeps millimetres far from the origin.
+/// The median of `values` (sorted in place), `None` when empty.
+fn median(values: &mut [f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_unstable_by(f64::total_cmp);
+    let n = values.len();
+    Some(if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        (values[n / 2 - 1] + values[n / 2]) / 2.0
+    })
+}
+
 fn embed_at(t: &GravityTransform, pivot: &Vector3<f64>, offset: &Vector3<f64>, r: f64) -> [f32; 5] {
     let q = t.apply(*pivot) - offset;
     [
@@ -881,6 +905,7 @@ pub fn solve(
     let (mut sum_a, mut sum_b) = (Vector3::zeros(), Vector3::zeros());
     let (mut sq_a, mut sq_b) = (0.0, 0.0);
     let (mut expected_sq, mut node_sq) = (0.0, 0.0);
+    let mut residuals = Vec::with_capacity(nodes.len());
     for &(j, fa) in &nodes {
         let p = b.map.positions[j];
         // B's field model at its own node, like A's at the point it lands
@@ -888,6 +913,7 @@ pub fn solve(
         // model with one noisy node.
         let fb = t.rotate(b.interp.field(&p).unwrap_or(b.map.fields[j]));
         let res = (fa - fb).norm();
+        residuals.push(res);
         sq += res * res;
         node_sq += (fa - t.rotate(b.map.fields[j])).norm_squared();
         sum_a += fa;
@@ -945,6 +971,7 @@ pub fn solve(
         overlap_fraction_b: overlap_nodes as f64 / b.map.len() as f64,
         overlap_fraction_a: covered_a as f64 / a.map.len() as f64,
         residual_rms,
+        residual_median: median(&mut residuals),
         node_residual_rms,
         field_spread,
         expected_residual_rms,
@@ -991,9 +1018,9 @@ pub fn solve(
         ))
     } else if ratio > options.max_residual_ratio {
         Some(format!(
-            "the field residual ({:.2} µT RMS) is {:.2} times the field spread over the \
+            "the median field residual ({:.2} µT) is {:.2} times the field spread over the \
              overlap (--max-residual-ratio {})",
-            residual_rms.unwrap_or(f64::NAN),
+            alignment.residual_median.unwrap_or(f64::NAN),
             ratio,
             options.max_residual_ratio
         ))
