@@ -86,7 +86,7 @@ pub struct SearchArgs {
     /// Fewest agreeing probes per probe that the transform puts inside A.
     #[arg(long, default_value_t = AlignOptions::default().min_agreeing_fraction)]
     pub min_agreeing_fraction: f64,
-    /// Largest accepted field residual RMS over the field spread.
+    /// Largest accepted median field residual over the field spread.
     #[arg(long, default_value_t = AlignOptions::default().max_residual_ratio)]
     pub max_residual_ratio: f64,
     /// A node of B inside A is an overlap node below this residual (µT).
