@@ -161,72 +161,14 @@ fn main() {
          errors at B's centroid\n",
         options.probes
     );
-    println!(
-        "| overlap (target) | overlap (B's nodes) | noise µT | success | overlap=true | median err m | max err m | median yaw err ° | max yaw err ° | agreeing (median) | found (median) | agreeing fraction (min) | residual ratio (max) | confidence (median) | time ms (median) |"
+    overlap_table(
+        &overlaps,
+        &noises,
+        trials,
+        &options,
+        verbose,
+        &|seed, overlap, noise| overlapping_pair(seed, overlap, noise, false),
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    for &overlap in &overlaps {
-        for &noise in &noises {
-            let (mut ok, mut accepted) = (0, 0);
-            let (mut et, mut ey, mut agreeing, mut found, mut fraction) =
-                (vec![], vec![], vec![], vec![], vec![]);
-            let (mut ratio, mut conf, mut ms, mut frac) = (vec![], vec![], vec![], vec![]);
-            for seed in 1..=trials {
-                let pair = overlapping_pair(seed, overlap, noise, false);
-                frac.push(pair.overlap);
-                let t = run(pair.a, pair.b, pair.a_from_b, &options);
-                let al = &t.alignment;
-                if verbose {
-                    eprintln!(
-                        "overlap {overlap} noise {noise} seed {seed}: {:?} err {:?} found {} \
-                         agreeing {} ({} of {} inside) competing {} ratio {:?} median ratio {:?} conf {:.3}",
-                        al.reason,
-                        errors(&t),
-                        al.found,
-                        al.agreeing,
-                        al.agreeing_inside,
-                        al.probes_inside,
-                        al.competing,
-                        al.residual_ratio(),
-                        al.residual_median.zip(al.field_spread).map(|(m, s)| m / s),
-                        al.confidence
-                    );
-                }
-                if al.overlap {
-                    accepted += 1;
-                    fraction.push(al.agreeing_fraction().unwrap_or(f64::NAN));
-                    ratio.push(al.residual_ratio().unwrap_or(f64::NAN));
-                }
-                if let Some((e, y)) = errors(&t) {
-                    et.push(e);
-                    ey.push(y);
-                    if e < 0.1 && y < 0.5 {
-                        ok += 1;
-                    }
-                }
-                agreeing.push(al.agreeing as f64);
-                found.push(al.found as f64);
-                conf.push(al.confidence);
-                ms.push(t.total_ms);
-            }
-            println!(
-                "| {:.0} % | {:.0} % | {noise} | {ok}/{trials} | {accepted}/{trials} | {:.4} | {:.4} | {:.3} | {:.3} | {} | {} | {:.2} | {:.3} | {:.2} | {:.0} |",
-                overlap * 100.0,
-                median(frac) * 100.0,
-                median(et.clone()),
-                max(&et),
-                median(ey.clone()),
-                max(&ey),
-                median(agreeing),
-                median(found),
-                min(&fraction),
-                max(&ratio),
-                median(conf),
-                median(ms),
-            );
-        }
-    }
-
     if only_overlaps {
         return;
     }
@@ -364,71 +306,14 @@ fn scene_sweep(
         pair.b.len(),
         options.probes
     );
-    println!(
-        "| overlap (target) | overlap (B's nodes) | noise µT | success | overlap=true | median err m | max err m | median yaw err ° | max yaw err ° | agreeing (median) | found (median) | agreeing fraction (min) | residual ratio (max) | confidence (median) | time ms (median) |"
+    overlap_table(
+        overlaps,
+        noises,
+        trials,
+        options,
+        verbose,
+        &|seed, overlap, noise| scene_pair(&scene, overlap, noise, seed),
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    for &overlap in overlaps {
-        for &noise in noises {
-            let (mut ok, mut accepted) = (0, 0);
-            let (mut et, mut ey, mut agreeing, mut found, mut fraction) =
-                (vec![], vec![], vec![], vec![], vec![]);
-            let (mut ratio, mut conf, mut ms, mut frac) = (vec![], vec![], vec![], vec![]);
-            for seed in 1..=trials {
-                let pair = scene_pair(&scene, overlap, noise, seed);
-                frac.push(pair.overlap);
-                let t = run(pair.a, pair.b, pair.a_from_b, options);
-                let al = &t.alignment;
-                if verbose {
-                    eprintln!(
-                        "overlap {overlap} noise {noise} seed {seed}: {:?} err {:?} found {} \
-                         agreeing {} ({} of {} inside) competing {} ratio {:?} median ratio {:?} conf {:.3}",
-                        al.reason,
-                        errors(&t),
-                        al.found,
-                        al.agreeing,
-                        al.agreeing_inside,
-                        al.probes_inside,
-                        al.competing,
-                        al.residual_ratio(),
-                        al.residual_median.zip(al.field_spread).map(|(m, s)| m / s),
-                        al.confidence
-                    );
-                }
-                if al.overlap {
-                    accepted += 1;
-                    fraction.push(al.agreeing_fraction().unwrap_or(f64::NAN));
-                    ratio.push(al.residual_ratio().unwrap_or(f64::NAN));
-                    if let Some((e, y)) = errors(&t) {
-                        et.push(e);
-                        ey.push(y);
-                        if e < 0.1 && y < 0.5 {
-                            ok += 1;
-                        }
-                    }
-                }
-                agreeing.push(al.agreeing as f64);
-                found.push(al.found as f64);
-                conf.push(al.confidence);
-                ms.push(t.total_ms);
-            }
-            println!(
-                "| {:.0} % | {:.0} % | {noise} | {ok}/{trials} | {accepted}/{trials} | {:.4} | {:.4} | {:.3} | {:.3} | {} | {} | {:.2} | {:.3} | {:.2} | {:.0} |",
-                overlap * 100.0,
-                median(frac) * 100.0,
-                median(et.clone()),
-                max(&et),
-                median(ey.clone()),
-                max(&ey),
-                median(agreeing),
-                median(found),
-                min(&fraction),
-                max(&ratio),
-                median(conf),
-                median(ms),
-            );
-        }
-    }
     if !only_overlaps {
         scene_negatives(trials, noises, options, verbose);
     }
@@ -556,5 +441,84 @@ fn scene_timing(scene: &Scene, options: &AlignOptions) {
             "\nCPU and GPU transforms identical: {}",
             results[0] == results[1]
         );
+    }
+}
+
+/// One row per (overlap, noise) cell of the pairs `pair_of(seed, overlap,
+/// noise)` for seeds `1..=trials`: success (accepted and within 0.1 m and
+/// 0.5°), acceptance, errors of the accepted trials and the decision's
+/// statistics.
+fn overlap_table(
+    overlaps: &[f64],
+    noises: &[f64],
+    trials: u64,
+    options: &AlignOptions,
+    verbose: bool,
+    pair_of: &dyn Fn(u64, f64, f64) -> MapPair,
+) {
+    println!(
+        "| overlap (target) | overlap (B's nodes) | noise µT | success | overlap=true | median err m | max err m | median yaw err ° | max yaw err ° | agreeing (median) | found (median) | agreeing fraction (min) | residual ratio (max) | confidence (median) | time ms (median) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for &overlap in overlaps {
+        for &noise in noises {
+            let (mut ok, mut accepted) = (0, 0);
+            let (mut et, mut ey, mut agreeing, mut found, mut fraction) =
+                (vec![], vec![], vec![], vec![], vec![]);
+            let (mut ratio, mut conf, mut ms, mut frac) = (vec![], vec![], vec![], vec![]);
+            for seed in 1..=trials {
+                let pair = pair_of(seed, overlap, noise);
+                frac.push(pair.overlap);
+                let t = run(pair.a, pair.b, pair.a_from_b, options);
+                let al = &t.alignment;
+                if verbose {
+                    eprintln!(
+                        "overlap {overlap} noise {noise} seed {seed}: {:?} err {:?} found {} \
+                         agreeing {} ({} of {} inside) competing {} ratio {:?} median ratio {:?} conf {:.3}",
+                        al.reason,
+                        errors(&t),
+                        al.found,
+                        al.agreeing,
+                        al.agreeing_inside,
+                        al.probes_inside,
+                        al.competing,
+                        al.residual_ratio(),
+                        al.residual_median.zip(al.field_spread).map(|(m, s)| m / s),
+                        al.confidence
+                    );
+                }
+                if al.overlap {
+                    accepted += 1;
+                    fraction.push(al.agreeing_fraction().unwrap_or(f64::NAN));
+                    ratio.push(al.residual_ratio().unwrap_or(f64::NAN));
+                    if let Some((e, y)) = errors(&t) {
+                        et.push(e);
+                        ey.push(y);
+                        if e < 0.1 && y < 0.5 {
+                            ok += 1;
+                        }
+                    }
+                }
+                agreeing.push(al.agreeing as f64);
+                found.push(al.found as f64);
+                conf.push(al.confidence);
+                ms.push(t.total_ms);
+            }
+            println!(
+                "| {:.0} % | {:.0} % | {noise} | {ok}/{trials} | {accepted}/{trials} | {:.4} | {:.4} | {:.3} | {:.3} | {} | {} | {:.2} | {:.3} | {:.2} | {:.0} |",
+                overlap * 100.0,
+                median(frac) * 100.0,
+                median(et.clone()),
+                max(&et),
+                median(ey.clone()),
+                max(&ey),
+                median(agreeing),
+                median(found),
+                min(&fraction),
+                max(&ratio),
+                median(conf),
+                median(ms),
+            );
+        }
     }
 }
