@@ -104,6 +104,67 @@ fn min(v: &[f64]) -> f64 {
     v.iter().cloned().fold(f64::NAN, f64::min)
 }
 
+/// One line on an alignment's decision, for `--verbose`: the reason, the
+/// probe counts, the residual ratio the decision uses (median residual over
+/// the field spread) beside the RMS one, and the confidence.
+fn describe(al: &Alignment) -> String {
+    format!(
+        "{:?} found {} agreeing {} ({} of {} inside) competing {} ratio {:?} (rms {:?}) conf {:.3}",
+        al.reason,
+        al.found,
+        al.agreeing,
+        al.agreeing_inside,
+        al.probes_inside,
+        al.competing,
+        al.residual_ratio(),
+        al.residual_rms.zip(al.field_spread).map(|(r, s)| r / s),
+        al.confidence
+    )
+}
+
+/// The statistics of one no-overlap cell (case × noise) over its seeds.
+#[derive(Default)]
+struct NegativeCell {
+    false_positives: usize,
+    inside: Vec<f64>,
+    fraction: Vec<f64>,
+    ratio: Vec<f64>,
+    conf: Vec<f64>,
+    found: Vec<f64>,
+    ms: Vec<f64>,
+}
+
+impl NegativeCell {
+    fn add(&mut self, t: &Trial) {
+        let al = &t.alignment;
+        if al.overlap {
+            self.false_positives += 1;
+        }
+        self.inside.push(al.agreeing_inside as f64);
+        self.fraction.push(al.agreeing_fraction().unwrap_or(0.0));
+        if let Some(r) = al.residual_ratio() {
+            self.ratio.push(r);
+        }
+        self.conf.push(al.confidence);
+        self.found.push(al.found as f64);
+        self.ms.push(t.total_ms);
+    }
+
+    /// The table columns from "false positives" to "time ms (median)".
+    fn columns(self, trials: u64) -> String {
+        format!(
+            "{}/{trials} | {} | {:.2} | {:.2} | {:.3} | {} | {:.0}",
+            self.false_positives,
+            max(&self.inside),
+            max(&self.fraction),
+            min(&self.ratio),
+            max(&self.conf),
+            median(self.found),
+            median(self.ms)
+        )
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let flag = |name: &str, default: usize| {
@@ -179,9 +240,7 @@ fn main() {
     println!("|---|---|---|---|---|---|---|---|---|");
     for case in ["other building", "floor above"] {
         for &noise in &[0.0, 1.0, 2.0] {
-            let mut fp = 0;
-            let (mut inside, mut fraction, mut ratio, mut conf, mut found, mut ms) =
-                (vec![], vec![], vec![], vec![], vec![], vec![]);
+            let mut cell = NegativeCell::default();
             for seed in 1..=trials {
                 let pair = if case == "other building" {
                     pair_at_heights(
@@ -206,43 +265,15 @@ fn main() {
                     )
                 };
                 let t = run(pair.a, pair.b, pair.a_from_b, &options);
-                let al = &t.alignment;
                 if verbose {
                     eprintln!(
-                        "{case} noise {noise} seed {seed}: {:?} found {} agreeing {} ({} of {} \
-                         inside) competing {} ratio {:?} median ratio {:?} conf {:.3}",
-                        al.reason,
-                        al.found,
-                        al.agreeing,
-                        al.agreeing_inside,
-                        al.probes_inside,
-                        al.competing,
-                        al.residual_ratio(),
-                        al.residual_median.zip(al.field_spread).map(|(m, s)| m / s),
-                        al.confidence,
+                        "{case} noise {noise} seed {seed}: {}",
+                        describe(&t.alignment)
                     );
                 }
-                if al.overlap {
-                    fp += 1;
-                }
-                inside.push(al.agreeing_inside as f64);
-                fraction.push(al.agreeing_fraction().unwrap_or(0.0));
-                if let Some(r) = al.residual_ratio() {
-                    ratio.push(r);
-                }
-                conf.push(al.confidence);
-                found.push(al.found as f64);
-                ms.push(t.total_ms);
+                cell.add(&t);
             }
-            println!(
-                "| {case} | {noise} | {fp}/{trials} | {} | {:.2} | {:.2} | {:.3} | {} | {:.0} |",
-                max(&inside),
-                max(&fraction),
-                min(&ratio),
-                max(&conf),
-                median(found),
-                median(ms)
-            );
+            println!("| {case} | {noise} | {} |", cell.columns(trials));
         }
     }
 
@@ -337,9 +368,7 @@ fn scene_negatives(trials: u64, noises: &[f64], options: &AlignOptions, verbose:
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for case in ["atrium vs corridor", "corridor storey 1 vs 2"] {
         for &noise in noises {
-            let mut fp = 0;
-            let (mut inside, mut fraction, mut ratio, mut conf, mut found, mut ms) =
-                (vec![], vec![], vec![], vec![], vec![], vec![]);
+            let mut cell = NegativeCell::default();
             let mut sizes = (0, 0);
             for seed in 1..=trials {
                 let pair: MapPair = if case == "atrium vs corridor" {
@@ -356,44 +385,19 @@ fn scene_negatives(trials: u64, noises: &[f64], options: &AlignOptions, verbose:
                 };
                 sizes = (pair.a.len(), pair.b.len());
                 let t = run(pair.a, pair.b, pair.a_from_b, options);
-                let al = &t.alignment;
                 if verbose {
                     eprintln!(
-                        "{case} noise {noise} seed {seed}: {:?} found {} agreeing {} ({} of {} \
-                         inside) competing {} ratio {:?} median ratio {:?} conf {:.3}",
-                        al.reason,
-                        al.found,
-                        al.agreeing,
-                        al.agreeing_inside,
-                        al.probes_inside,
-                        al.competing,
-                        al.residual_ratio(),
-                        al.residual_median.zip(al.field_spread).map(|(m, s)| m / s),
-                        al.confidence,
+                        "{case} noise {noise} seed {seed}: {}",
+                        describe(&t.alignment)
                     );
                 }
-                if al.overlap {
-                    fp += 1;
-                }
-                inside.push(al.agreeing_inside as f64);
-                fraction.push(al.agreeing_fraction().unwrap_or(0.0));
-                if let Some(r) = al.residual_ratio() {
-                    ratio.push(r);
-                }
-                conf.push(al.confidence);
-                found.push(al.found as f64);
-                ms.push(t.total_ms);
+                cell.add(&t);
             }
             println!(
-                "| {case} | {noise} | {} / {} | {fp}/{trials} | {} | {:.2} | {:.2} | {:.3} | {} | {:.0} |",
+                "| {case} | {noise} | {} / {} | {} |",
                 sizes.0,
                 sizes.1,
-                max(&inside),
-                max(&fraction),
-                min(&ratio),
-                max(&conf),
-                median(found),
-                median(ms)
+                cell.columns(trials)
             );
         }
     }
@@ -473,18 +477,9 @@ fn overlap_table(
                 let al = &t.alignment;
                 if verbose {
                     eprintln!(
-                        "overlap {overlap} noise {noise} seed {seed}: {:?} err {:?} found {} \
-                         agreeing {} ({} of {} inside) competing {} ratio {:?} median ratio {:?} conf {:.3}",
-                        al.reason,
+                        "overlap {overlap} noise {noise} seed {seed}: err {:?} {}",
                         errors(&t),
-                        al.found,
-                        al.agreeing,
-                        al.agreeing_inside,
-                        al.probes_inside,
-                        al.competing,
-                        al.residual_ratio(),
-                        al.residual_median.zip(al.field_spread).map(|(m, s)| m / s),
-                        al.confidence
+                        describe(al)
                     );
                 }
                 if al.overlap {
