@@ -13,7 +13,7 @@
 use crate::confidence::Sequencer;
 use crate::error::{Error, Result};
 use crate::eval::{EvalOptions, Stats, evaluate};
-use crate::io::{mag_csv, open, results, tum, write_atomic};
+use crate::io::{mag_csv, results, tum, write_atomic};
 use crate::localizer::{BatchLocalizer, Localizer};
 use crate::map::MagneticMap;
 use crate::params::Params;
@@ -45,38 +45,16 @@ pub struct ManifestEntry {
 /// files are not checked here: they fail that recording only.
 pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>> {
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .from_reader(std::io::BufReader::new(open(path)?));
-    let mut records = reader.records();
-    let header = match records.next() {
-        None => return Err(Error::input(path, "empty manifest (no header line)")),
-        Some(r) => r.map_err(|e| Error::parse(path, 1, e.to_string()))?,
-    };
-    let names: Vec<&str> = header.iter().map(str::trim).collect();
     const REQUIRED: [&str; 4] = ["name", "odometry", "mag", "ground_truth"];
-    if names.len() < 4 || names[..4] != REQUIRED {
-        return Err(Error::parse(
-            path,
-            1,
-            format!(
-                "wrong header: expected it to start with '{}'",
-                REQUIRED.join(",")
-            ),
-        ));
-    }
-    let extrinsic_col = names.iter().position(|&n| n == "body_from_mag");
+    let (names, records) = crate::io::named_records(path, &REQUIRED, "manifest")?;
+    let extrinsic_col = names.iter().position(|n| n == "body_from_mag");
     let resolve = |s: &str| {
         let p = PathBuf::from(s.trim());
         if p.is_absolute() { p } else { base.join(p) }
     };
     let mut entries: Vec<ManifestEntry> = Vec::new();
     for record in records {
-        let record = record.map_err(|e| {
-            let line = e.position().map_or(0, |p| p.line());
-            Error::parse(path, line, e.to_string())
-        })?;
+        let record = record.map_err(|e| crate::io::record_error(path, e))?;
         let line = record.position().map_or(0, |p| p.line());
         if record.len() == 1 && record[0].trim().is_empty() {
             continue;

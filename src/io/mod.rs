@@ -70,6 +70,48 @@ pub(crate) fn parse_number(path: &Path, line: u64, column: &str, text: &str) -> 
     Ok(value)
 }
 
+/// The records of a comma-separated file read by column name (results,
+/// manifests), after its header: the header's trimmed names, which must
+/// start with `required`, and the records that follow. `what` names the file
+/// kind in the error for an empty file.
+pub(crate) fn named_records(
+    path: &Path,
+    required: &[&str],
+    what: &str,
+) -> Result<(
+    Vec<String>,
+    csv::StringRecordsIntoIter<std::io::BufReader<File>>,
+)> {
+    let mut records = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(std::io::BufReader::new(open(path)?))
+        .into_records();
+    let header = match records.next() {
+        None => return Err(Error::input(path, format!("empty {what} (no header line)"))),
+        Some(r) => r.map_err(|e| Error::parse(path, 1, e.to_string()))?,
+    };
+    let names: Vec<String> = header.iter().map(|n| n.trim().to_string()).collect();
+    if names.len() < required.len() || names[..required.len()] != *required {
+        return Err(Error::parse(
+            path,
+            1,
+            format!(
+                "wrong header: expected it to start with '{}'",
+                required.join(",")
+            ),
+        ));
+    }
+    Ok((names, records))
+}
+
+/// A record of [`named_records`] that the CSV reader could not read, as an
+/// error naming its line.
+pub(crate) fn record_error(path: &Path, e: csv::Error) -> Error {
+    let line = e.position().map_or(0, |p| p.line());
+    Error::parse(path, line, e.to_string())
+}
+
 /// Reads a whole numeric table. Returns the rows and the names of the
 /// optional columns present (in order).
 pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<NumericRow>, usize)> {

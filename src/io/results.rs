@@ -1,7 +1,7 @@
 //! The results CSV: header `window,t_start,t_end,status,x,y,z,yaw` followed
 //! by diagnostic columns, one line per window in window order.
 
-use super::{open, parse_number, write_err};
+use super::{parse_number, write_err};
 use crate::error::{Error, Result};
 use crate::localizer::WindowResult;
 use crate::trajectory::StampedPose;
@@ -82,32 +82,10 @@ pub fn write_row(w: &mut dyn Write, r: &WindowResult) -> std::io::Result<()> {
 
 /// Reads a results CSV (extra columns are ignored).
 pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .from_reader(std::io::BufReader::new(open(path)?));
-    let mut records = reader.records();
-    let header = match records.next() {
-        None => return Err(Error::input(path, "empty file (no header line)")),
-        Some(r) => r.map_err(|e| Error::parse(path, 1, e.to_string()))?,
-    };
-    let names: Vec<&str> = header.iter().map(str::trim).collect();
-    if names.len() < REQUIRED.len() || names[..REQUIRED.len()] != *REQUIRED {
-        return Err(Error::parse(
-            path,
-            1,
-            format!(
-                "wrong header: expected it to start with '{}'",
-                REQUIRED.join(",")
-            ),
-        ));
-    }
+    let (_, records) = super::named_records(path, REQUIRED, "file")?;
     let mut rows = Vec::new();
     for record in records {
-        let record = record.map_err(|e| {
-            let line = e.position().map_or(0, |p| p.line());
-            Error::parse(path, line, e.to_string())
-        })?;
+        let record = record.map_err(|e| super::record_error(path, e))?;
         let line = record.position().map_or(0, |p| p.line());
         if record.len() < REQUIRED.len() {
             return Err(Error::parse(
