@@ -44,20 +44,29 @@ fn dataset(dir: &Path, n: usize, seconds: f64) -> (PathBuf, PathBuf) {
     (map, path)
 }
 
+/// `maght batch` on the CPU backend with `extra` flags, not yet started.
+fn batch_command(map: &Path, manifest: &Path, out: &Path, extra: &[&str]) -> Command {
+    let mut command = bin();
+    command
+        .args([
+            "batch",
+            "--map",
+            s(map),
+            "--manifest",
+            s(manifest),
+            "--out",
+            s(out),
+            "--backend",
+            "cpu",
+        ])
+        .args(extra);
+    command
+}
+
 fn batch(map: &Path, manifest: &Path, out: &Path, extra: &[&str]) -> Output {
-    let mut args = vec![
-        "batch",
-        "--map",
-        s(map),
-        "--manifest",
-        s(manifest),
-        "--out",
-        s(out),
-        "--backend",
-        "cpu",
-    ];
-    args.extend_from_slice(extra);
-    run(&args)
+    batch_command(map, manifest, out, extra)
+        .output()
+        .expect("maght runs")
 }
 
 fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
@@ -220,26 +229,16 @@ fn killed_then_resumed_gives_the_same_files() {
     let out = dir.path().join("out");
     // Slow it down (one thread, one window per chunk) and kill it as soon as
     // the first recording is complete.
-    let mut child = bin()
-        .args([
-            "batch",
-            "--map",
-            s(&map),
-            "--manifest",
-            s(&manifest),
-            "--out",
-            s(&out),
-            "--backend",
-            "cpu",
-            "--jobs",
-            "1",
-            "--chunk-windows",
-            "1",
-        ])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = batch_command(
+        &map,
+        &manifest,
+        &out,
+        &["--jobs", "1", "--chunk-windows", "1"],
+    )
+    .stdout(std::process::Stdio::null())
+    .stderr(std::process::Stdio::null())
+    .spawn()
+    .unwrap();
     let t0 = std::time::Instant::now();
     while !out.join("run0.csv").exists() {
         assert!(t0.elapsed().as_secs() < 120, "the batch made no progress");
@@ -275,28 +274,23 @@ fn memory_is_bounded_by_the_chunk() {
     let dir = tempfile::tempdir().unwrap();
     let (map, manifest) = dataset(dir.path(), 1, 240.0);
     let out = dir.path().join("out");
-    let mut child = bin()
-        .args([
-            "batch",
-            "--map",
-            s(&map),
-            "--manifest",
-            s(&manifest),
-            "--out",
-            s(&out),
-            "--backend",
-            "cpu",
+    let mut child = batch_command(
+        &map,
+        &manifest,
+        &out,
+        &[
             "--stride",
             "0.02",
             "--chunk-windows",
             "512",
             "--refine",
             "off",
-        ])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+        ],
+    )
+    .stdout(std::process::Stdio::null())
+    .stderr(std::process::Stdio::null())
+    .spawn()
+    .unwrap();
     let status_path = format!("/proc/{}/status", child.id());
     let mut peak_kib = 0u64;
     loop {
