@@ -6,9 +6,15 @@
 //! (that is how `src/gpu/shaders.rs` assembles it), so that concatenation is
 //! what gets validated.
 
+#[cfg(feature = "gpu")]
 use std::fs;
+#[cfg(feature = "gpu")]
 use std::path::Path;
 
+#[cfg(not(feature = "gpu"))]
+fn main() {}
+
+#[cfg(feature = "gpu")]
 fn main() {
     println!("cargo:rerun-if-changed=shaders");
     println!("cargo:rerun-if-changed=build.rs");

@@ -6,8 +6,9 @@
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use maght::features::FeatureIndex;
-use maght::fixtures::{random_transform, room};
 use maght::recording::Recording;
+use maght::sim::room::random_transform;
+use maght::testkit::room;
 use maght::{Localizer, Params, PreparedWindow};
 use nalgebra::UnitQuaternion;
 use std::hint::black_box;
@@ -28,7 +29,7 @@ fn setup() -> (Localizer, Vec<PreparedWindow>) {
     .expect("fixture recording");
     let localizer = Localizer::new(&scenario.map, &params).expect("fixture map");
     let windows = rec
-        .windows(&params)
+        .windows(&params.windows())
         .iter()
         .map(|w| localizer.prepare(w))
         .collect();
@@ -49,14 +50,14 @@ fn bench(c: &mut Criterion) {
         |b| {
             b.iter(|| {
                 for w in &windows {
-                    black_box(localizer.locate_one(black_box(w)));
+                    black_box(localizer.candidate(black_box(w)));
                 }
             })
         },
     );
     group.bench_function(
         BenchmarkId::new("window_12m_all_cores", windows.len()),
-        |b| b.iter(|| black_box(localizer.locate_batch(black_box(&windows)))),
+        |b| b.iter(|| black_box(localizer.candidate_batch(black_box(&windows)))),
     );
     group.finish();
 }

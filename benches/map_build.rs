@@ -7,7 +7,7 @@
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use maght::map::build::{BuildParams, Tiling, build_map};
 use maght::map::gp::{Basis, Hyper, NormalEquations};
-use maght::map::survey::survey;
+use maght::testkit::survey;
 use nalgebra::Vector3;
 use std::hint::black_box;
 

@@ -7,9 +7,10 @@
 //! `cargo bench --bench pf`
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use maght::fixtures::{random_transform, room};
 use maght::pf::{ParticleFilter, PfParams};
 use maght::recording::{Recording, Window};
+use maght::sim::room::random_transform;
+use maght::testkit::room;
 use maght::{Localizer, Params};
 use nalgebra::UnitQuaternion;
 use std::hint::black_box;
@@ -27,8 +28,10 @@ fn setup() -> (maght::MagneticMap, Params, Vec<Window>) {
         Path::new("mag"),
     )
     .expect("fixture recording");
-    let n = rec.window_count(&params);
-    let windows = (0..8).map(|i| rec.window(i * n / 8, &params)).collect();
+    let n = rec.window_count(&params.windows());
+    let windows = (0..8)
+        .map(|i| rec.window(i * n / 8, &params.windows()))
+        .collect();
     (scenario.map, params, windows)
 }
 
@@ -42,7 +45,7 @@ fn bench(c: &mut Criterion) {
     group.bench_function(BenchmarkId::new("maght_window_12m", windows.len()), |b| {
         b.iter(|| {
             for w in &prepared {
-                black_box(localizer.locate_one(black_box(w)));
+                black_box(localizer.candidate(black_box(w)));
             }
         })
     });

@@ -1,4 +1,4 @@
-//! Writes simulated maps (see `maght::align::fixtures`) as CSV files, with
+//! Writes simulated maps (see `maght::testkit::align_pairs`) as CSV files, with
 //! the true transforms as JSON, for trying `maght align` by hand:
 //!
 //! ```sh
@@ -15,11 +15,11 @@
 //! m0's frame (null for m3).
 
 use maght::GravityTransform;
-use maght::align::fixtures::{
+use maght::io::map_csv;
+use maght::sim::room::random_transform;
+use maght::testkit::align_pairs::{
     BAND, Footprint, PAIR_BUILDING, building, overlapping_pair, sample_map,
 };
-use maght::fixtures::random_transform;
-use maght::io::map_csv;
 use serde_json::json;
 use std::path::PathBuf;
 

@@ -1,7 +1,7 @@
 //! Success rate, error and time of the map alignment search
 //! ([`maght::align`]) against overlap fraction and map noise, on simulated
 //! pairs of maps of one building
-//! ([`maght::align::fixtures::overlapping_pair`]: A a 20 m square, B a disc
+//! ([`maght::testkit::align_pairs::overlapping_pair`]: A a 20 m square, B a disc
 //! of radius 9 m, each on its own BCO lattice in a random frame), plus
 //! pairs that do not overlap (another building, the floor above), plus the
 //! time per alignment against the number of probes.
@@ -15,7 +15,7 @@
 //! ```
 //!
 //! With `--scene` the pairs come from the building simulator instead
-//! ([`maght::align::fixtures::scene_pair`]: the scene's true field over the
+//! ([`maght::testkit::align_pairs::scene_pair`]: the scene's true field over the
 //! volume `maght simulate` maps, A its west 60 %, B a slab of 40 % of its
 //! nodes across A's cut, each on its own lattice in a random frame); the
 //! negatives are the atrium against the corridor building and the
@@ -26,12 +26,12 @@
 //! A trial succeeds when `overlap` is true and the transform is within
 //! 0.1 m (at B's centroid) and 0.5° of the truth. Prints Markdown tables.
 
-use maght::align::fixtures::{
+use maght::align::{AlignOptions, Alignment, PreparedMap, probes, solve};
+use maght::sim::scene::{Scene, SceneKind};
+use maght::testkit::align_pairs::{
     BAND, FLOOR_HEIGHT, MapPair, PAIR_BUILDING, SceneRegion, building, overlapping_pair,
     pair_at_heights, pair_disc, scene_pair, scene_pair_from, two_floor_building,
 };
-use maght::align::{AlignOptions, Alignment, PreparedMap, probes, solve};
-use maght::sim::scene::{Scene, SceneKind};
 use maght::transform::angle_diff;
 use maght::{Backend, GravityTransform, MagneticMap, Params};
 use std::time::Instant;
@@ -65,12 +65,12 @@ fn run_on(
     let a = PreparedMap::new(a, params.lambda).expect("fixture maps are valid");
     let b = PreparedMap::new(b, params.lambda).expect("fixture maps are valid");
     let localizer = a.localizer(&params).expect("fixture maps are valid");
-    let opened = maght::gpu::open_backend(backend, &localizer)?;
+    let opened = maght::backend::open(backend, &localizer)?;
     let windows = probes(&localizer, &b, options);
     let t1 = Instant::now();
-    let results = opened.localizer.locate_batch(&windows)?;
+    let candidates = opened.localizer.candidates(&windows)?;
     let localize_ms = t1.elapsed().as_secs_f64() * 1e3;
-    let alignment = solve(&a, &b, &windows, &results, &params, options);
+    let alignment = solve(&a, &b, &windows, &candidates, &params, options);
     Ok(Trial {
         alignment,
         total_ms: t0.elapsed().as_secs_f64() * 1e3,
@@ -88,12 +88,8 @@ fn errors(t: &Trial) -> Option<(f64, f64)> {
     ))
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+fn median(v: Vec<f64>) -> f64 {
+    maght::stats::median(&v).unwrap_or(f64::NAN)
 }
 
 fn max(v: &[f64]) -> f64 {
@@ -110,14 +106,17 @@ fn min(v: &[f64]) -> f64 {
 fn describe(al: &Alignment) -> String {
     format!(
         "{:?} found {} agreeing {} ({} of {} inside) competing {} ratio {:?} (rms {:?}) conf {:.3}",
-        al.reason,
-        al.found,
-        al.agreeing,
-        al.agreeing_inside,
-        al.probes_inside,
-        al.competing,
-        al.residual_ratio(),
-        al.residual_rms.zip(al.field_spread).map(|(r, s)| r / s),
+        al.rejection.map(|r| r.to_string()),
+        al.probes.found,
+        al.probes.agreeing,
+        al.probes.agreeing_inside,
+        al.probes.probes_inside,
+        al.probes.competing,
+        al.fit.residual_ratio,
+        al.fit
+            .residual_rms
+            .zip(al.fit.field_spread)
+            .map(|(r, s)| r / s),
         al.confidence
     )
 }
@@ -137,16 +136,17 @@ struct NegativeCell {
 impl NegativeCell {
     fn add(&mut self, t: &Trial) {
         let al = &t.alignment;
-        if al.overlap {
+        if al.overlap() {
             self.false_positives += 1;
         }
-        self.inside.push(al.agreeing_inside as f64);
-        self.fraction.push(al.agreeing_fraction().unwrap_or(0.0));
-        if let Some(r) = al.residual_ratio() {
+        self.inside.push(al.probes.agreeing_inside as f64);
+        self.fraction
+            .push(al.probes.agreeing_fraction.unwrap_or(0.0));
+        if let Some(r) = al.fit.residual_ratio {
             self.ratio.push(r);
         }
         self.conf.push(al.confidence);
-        self.found.push(al.found as f64);
+        self.found.push(al.probes.found as f64);
         self.ms.push(t.total_ms);
     }
 
@@ -300,12 +300,12 @@ fn main() {
         }
         let Some(t) = last else { continue };
         let (e, y) = errors(&t).unwrap_or((f64::NAN, f64::NAN));
-        let probes_run = t.alignment.probes;
+        let probes_run = t.alignment.probes.probes;
         let localize = median(loc);
         println!(
             "| {probes_run} | {} | {} | {localize:.1} | {:.3} | {:.0} | {e:.4} | {y:.3} |",
-            t.alignment.found,
-            t.alignment.agreeing,
+            t.alignment.probes.found,
+            t.alignment.probes.agreeing,
             localize / probes_run as f64,
             median(tot)
         );
@@ -435,8 +435,8 @@ fn scene_timing(scene: &Scene, options: &AlignOptions) {
             "| {name} | {:.0} | {:.0} | {} | {} | {e:.4} | {y:.3} |",
             median(tot),
             median(loc),
-            t.alignment.found,
-            t.alignment.agreeing
+            t.alignment.probes.found,
+            t.alignment.probes.agreeing
         );
         results.push(t.alignment.a_from_b());
     }
@@ -482,10 +482,10 @@ fn overlap_table(
                         describe(al)
                     );
                 }
-                if al.overlap {
+                if al.overlap() {
                     accepted += 1;
-                    fraction.push(al.agreeing_fraction().unwrap_or(f64::NAN));
-                    ratio.push(al.residual_ratio().unwrap_or(f64::NAN));
+                    fraction.push(al.probes.agreeing_fraction.unwrap_or(f64::NAN));
+                    ratio.push(al.fit.residual_ratio.unwrap_or(f64::NAN));
                     if let Some((e, y)) = errors(&t) {
                         et.push(e);
                         ey.push(y);
@@ -494,8 +494,8 @@ fn overlap_table(
                         }
                     }
                 }
-                agreeing.push(al.agreeing as f64);
-                found.push(al.found as f64);
+                agreeing.push(al.probes.agreeing as f64);
+                found.push(al.probes.found as f64);
                 conf.push(al.confidence);
                 ms.push(t.total_ms);
             }

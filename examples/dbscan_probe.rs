@@ -25,7 +25,7 @@ fn main() {
     .unwrap();
     let loc = Localizer::new(&s.map, &params).unwrap();
     let all: Vec<_> = rec
-        .windows(&params)
+        .windows(&params.windows())
         .iter()
         .map(|w| loc.votes(&loc.prepare(w)))
         .collect();

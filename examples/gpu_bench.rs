@@ -14,11 +14,10 @@
 //! backends disagree or no GPU adapter exists.
 
 use clap::Parser;
-use maght::fixtures::{
-    dipole_field, lattice_map, magnetometer, random_transform, to_odometry, walk,
-};
 use maght::gpu::GpuLocalizer;
 use maght::recording::Recording;
+use maght::sim::room::{dipole_field, lattice_map, random_transform, to_odometry, walk};
+use maght::sim::sensor::ideal_magnetometer;
 use maght::transform::angle_diff;
 use maght::{Localizer, Params, PreparedWindow};
 use nalgebra::UnitQuaternion;
@@ -69,7 +68,7 @@ fn run(args: &Args) -> maght::Result<bool> {
     let map = lattice_map(&field, args.size, (0.75, 1.75), params.lambda);
     let truth = walk(args.seed, args.size, 120.0, 30.0);
     let odometry = to_odometry(&truth, &random_transform(args.seed, 50.0));
-    let mag = magnetometer(&field, &truth, 100.0);
+    let mag = ideal_magnetometer(&field, &truth, 100.0);
     let recording = Recording::new(
         &odometry,
         &mag,
@@ -79,12 +78,12 @@ fn run(args: &Args) -> maght::Result<bool> {
     )?;
     let localizer = Localizer::new(&map, &params)?;
     let unique: Vec<PreparedWindow> = recording
-        .windows(&params)
+        .windows(&params.windows())
         .iter()
         .map(|w| localizer.prepare(w))
         .collect();
     if unique.is_empty() {
-        return Err(maght::Error::Param("the scenario has no window".into()));
+        return Err(maght::Error::Internal("the scenario has no window".into()));
     }
     let windows: Vec<PreparedWindow> = (0..args.windows)
         .map(|k| PreparedWindow {
@@ -98,8 +97,8 @@ fn run(args: &Args) -> maght::Result<bool> {
     let gpu = GpuLocalizer::new(&localizer)?;
     let gpu_init_s = t.elapsed().as_secs_f64();
     // A small warm-up batch, so that driver start-up is not in the timing.
-    gpu.locate_batch_timed(&windows[..windows.len().min(256)])?;
-    let (gpu_results, times) = gpu.locate_batch_timed(&windows)?;
+    gpu.candidates_timed(&windows[..windows.len().min(256)])?;
+    let (gpu_results, times) = gpu.candidates_timed(&windows)?;
 
     let n_cpu = if args.cpu_windows == 0 {
         windows.len()
@@ -107,7 +106,7 @@ fn run(args: &Args) -> maght::Result<bool> {
         args.cpu_windows.min(windows.len())
     };
     let t = Instant::now();
-    let cpu_results = localizer.locate_batch(&windows[..n_cpu]);
+    let cpu_results = localizer.candidate_batch(&windows[..n_cpu]);
     let cpu_s = t.elapsed().as_secs_f64();
 
     let (mut status, mut counts, mut max_dt, mut max_dyaw) = (0usize, 0usize, 0f64, 0f64);
@@ -115,7 +114,10 @@ fn run(args: &Args) -> maght::Result<bool> {
         if (g.votes, g.cluster_size, g.runner_up) != (c.votes, c.cluster_size, c.runner_up) {
             counts += 1;
         }
-        match (g.pose, c.pose) {
+        match (
+            g.cluster.map(|p| p.map_from_odom),
+            c.cluster.map(|p| p.map_from_odom),
+        ) {
             (Some(a), Some(b)) => {
                 max_dt = max_dt.max((a.translation() - b.translation()).norm());
                 max_dyaw = max_dyaw.max(angle_diff(a.yaw, b.yaw).abs());
@@ -125,7 +127,7 @@ fn run(args: &Args) -> maght::Result<bool> {
         }
     }
     let agree = status == 0 && counts == 0 && max_dt <= 1e-3 && max_dyaw <= 1e-4;
-    let found = cpu_results.iter().filter(|r| r.pose.is_some()).count();
+    let found = cpu_results.iter().filter(|r| r.cluster.is_some()).count();
     let line = serde_json::json!({
         "windows": windows.len(),
         "unique_windows": unique.len(),
@@ -137,7 +139,7 @@ fn run(args: &Args) -> maght::Result<bool> {
             "windows": n_cpu,
             "total_s": cpu_s,
             "windows_per_s": n_cpu as f64 / cpu_s.max(1e-12),
-            "found": found,
+            "clusters": found,
         },
         "gpu": times,
         "speedup": (times.windows_per_s) / (n_cpu as f64 / cpu_s.max(1e-12)),

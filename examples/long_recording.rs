@@ -8,7 +8,8 @@
 //! `OUT_DIR` gets `map.csv`, `odo.tum`, `mag.csv`, `gt.tum` and `runs.csv`
 //! (a one-line manifest). At 1.2 m/s, a stride of 0.01 m gives about 120
 //! windows per second of walk: 8 400 s give 10⁶ windows.
-use maght::fixtures::{random_transform, room, write_files};
+use maght::sim::room::random_transform;
+use maght::testkit::{room, write_scenario};
 use std::path::PathBuf;
 
 fn main() -> maght::Result<()> {
@@ -17,7 +18,7 @@ fn main() -> maght::Result<()> {
     let seconds: f64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(600.0);
     std::fs::create_dir_all(&dir).map_err(|e| maght::Error::io(&dir, e))?;
     let scenario = room(1, 20.0, seconds, random_transform(2, 100.0));
-    write_files(&scenario, &dir)?;
+    write_scenario(&scenario, &dir)?;
     let manifest = dir.join("runs.csv");
     std::fs::write(
         &manifest,

@@ -1,7 +1,8 @@
 //! Accuracy and speed of the CPU localizer on the analytic room fixtures.
 //! `cargo run --release --example oracle_probe3 -- [size]`
-use maght::fixtures::{random_transform, room};
 use maght::recording::Recording;
+use maght::sim::room::random_transform;
+use maght::testkit::room;
 use maght::{Localizer, Params};
 use nalgebra::UnitQuaternion;
 use std::path::Path;
@@ -25,21 +26,18 @@ fn main() {
         .unwrap();
         let loc = Localizer::new(&sc.map, &params).unwrap();
         let windows: Vec<_> = rec
-            .windows(&params)
+            .windows(&params.windows())
             .iter()
             .map(|w| loc.prepare(w))
             .collect();
         let t0 = std::time::Instant::now();
-        let res: Vec<_> = windows
-            .iter()
-            .map(|w| loc.locate_batch(std::slice::from_ref(w))[0])
-            .collect();
+        let res: Vec<_> = windows.iter().map(|w| loc.candidate(w)).collect();
         let dt = t0.elapsed().as_secs_f64() / windows.len() as f64;
         let mut et = vec![];
         let mut ey = vec![];
         let mut correct = 0;
         for (w, r) in windows.iter().zip(&res) {
-            if let Some(p) = r.pose {
+            if let Some(p) = r.cluster.map(|c| c.map_from_odom) {
                 let c = w.origin;
                 let e = (p.apply(c) - truth.apply(c)).norm();
                 let y = maght::transform::angle_diff(p.yaw, truth.yaw)

@@ -1,9 +1,10 @@
 //! Per-stage CPU time of MagHT on one thread, on the bench fixture room or
 //! the simulated corridor: `cargo run --release --example profile_window -- [room|corridor]`.
-use maght::fixtures::{random_transform, room};
 use maght::recording::Recording;
+use maght::sim::room::random_transform;
 use maght::sim::scene::SceneKind;
 use maght::sim::{SimOptions, simulate};
+use maght::testkit::room;
 use maght::{Localizer, Params};
 use nalgebra::UnitQuaternion;
 use std::path::Path;
@@ -31,7 +32,7 @@ fn main() {
     .unwrap();
     let localizer = Localizer::new(&map, &params).unwrap();
     let windows: Vec<_> = rec
-        .windows(&params)
+        .windows(&params.windows())
         .iter()
         .map(|w| localizer.prepare(w))
         .collect();
@@ -44,13 +45,13 @@ fn main() {
         .unwrap_or(3);
     for _ in 0..reps {
         let t = std::time::Instant::now();
-        let (res, st) = pool.install(|| localizer.locate_batch_timed(&windows));
+        let (res, st) = pool.install(|| localizer.candidate_batch_timed(&windows));
         let n = windows.len() as f64;
         println!(
-            "{which}: {} nodes, {} windows, {} found, {:.0} votes/window; ms/window: total {:.3} = match {:.3} + vote {:.3} + cluster {:.3} + estimate {:.3}",
+            "{which}: {} nodes, {} windows, {} with a cluster, {:.0} votes/window; ms/window: total {:.3} = match {:.3} + vote {:.3} + cluster {:.3} + estimate {:.3}",
             map.len(),
             windows.len(),
-            res.iter().filter(|r| r.pose.is_some()).count(),
+            res.iter().filter(|r| r.cluster.is_some()).count(),
             st.votes as f64 / n,
             t.elapsed().as_secs_f64() * 1e3 / n,
             st.matching * 1e3 / n,

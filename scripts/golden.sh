@@ -33,5 +33,6 @@ run campaign --scene offices --seeds 1 --lengths 9 --methods maght,maght-plain -
 run calibrate --scene offices --modes normal,unmapped --seeds 1 --test-seeds 2 --duration 100 --out calibrate
 # Strip what depends on the clock.
 find . -type f \( -name '*.json' -o -name '*.md' -o -name '*.csv' \) -print0 |
-  xargs -0 sed -i -E '/(_s|_ms|seconds|per_s|ms_per_window|elapsed|runtime)"?[:,]/d'
+  xargs -0 sed -i -E -e '/(_s|_ms|seconds|per_s|ms_per_window|elapsed|runtime)"?[:,]/d' -e "s|$M|maght|g"
+sed -i "s|$M|maght|g" commands.txt
 rm -f demo.stderr

@@ -10,16 +10,14 @@
 //! the same recording — and one summary row per recording to
 //! `DIR/summary.csv` and `DIR/summary.json`.
 
-use crate::confidence::Sequencer;
 use crate::error::{Error, Result};
 use crate::eval::{EvalOptions, Stats, evaluate};
-use crate::io::{mag_csv, results, tum, write_atomic};
-use crate::localizer::{BatchLocalizer, Localizer};
+use crate::io::{mag_csv, results, tum, write_atomic, write_json};
+use crate::localizer::BatchLocalizer;
 use crate::map::MagneticMap;
 use crate::params::Params;
 use crate::recording::Recording;
 use nalgebra::{Quaternion, UnitQuaternion};
-use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -220,11 +218,9 @@ struct BatchConfig {
     params: Params,
 }
 
-/// Runs a batch. `prepare` turns windows into samples; `backend` localizes
-/// them. Returns the summary rows (also written to `summary.csv` and
-/// `summary.json`).
+/// Runs a batch on `backend`. Returns the summary rows (also written to
+/// `summary.csv` and `summary.json`).
 pub fn run_batch(
-    prepare: &Localizer,
     backend: &dyn BatchLocalizer,
     map: &MagneticMap,
     map_path: &Path,
@@ -234,7 +230,7 @@ pub fn run_batch(
 ) -> Result<Vec<RecordingSummary>> {
     let dir = &options.out_dir;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let params = *prepare.params();
+    let params = *backend.localizer().params();
     let config = BatchConfig {
         map: map_path.display().to_string(),
         map_bytes: std::fs::metadata(map_path).map(|m| m.len()).unwrap_or(0),
@@ -254,11 +250,7 @@ pub fn run_batch(
             ));
         }
     }
-    let text = serde_json::to_string_pretty(&config).map_err(|e| Error::Param(e.to_string()))?;
-    write_atomic(&config_path, |w| {
-        w.write_all(text.as_bytes())
-            .map_err(|e| Error::io(&config_path, e))
-    })?;
+    write_json(&config_path, &config)?;
 
     let mut summaries = Vec::with_capacity(entries.len());
     for (i, entry) in entries.iter().enumerate() {
@@ -267,14 +259,7 @@ pub fn run_batch(
         let outcome = if options.resume && out.exists() {
             Ok(())
         } else {
-            locate_recording(
-                prepare,
-                backend,
-                entry,
-                &out,
-                options.chunk_windows,
-                progress,
-            )
+            locate_recording(backend, entry, &out, options.chunk_windows, progress)
         };
         let summary =
             match outcome.and_then(|()| summarize_recording(entry, &out, map, &options.eval)) {
@@ -301,14 +286,13 @@ pub fn run_batch(
 /// Localizes one recording into `out`, streaming chunks of windows into a
 /// temporary file that is renamed into place once complete.
 pub fn locate_recording(
-    prepare: &Localizer,
     backend: &dyn BatchLocalizer,
     entry: &ManifestEntry,
     out: &Path,
     chunk_windows: usize,
     progress: &dyn Progress,
 ) -> Result<()> {
-    let params = *prepare.params();
+    let params = *backend.localizer().params();
     let odometry = tum::read_tum(&entry.odometry)?;
     let mag = mag_csv::read_mag(&entry.mag)?;
     let recording = Recording::new(
@@ -319,25 +303,16 @@ pub fn locate_recording(
         &entry.mag,
     )?;
     drop(mag);
-    let n = recording.require_windows(&params)?;
-    let chunk = chunk_windows.max(1);
-    let mut sequencer = Sequencer::new(params.confidence_model, params.min_confidence);
+    recording.require_windows(&params.windows())?;
     write_atomic(out, |w| {
         results::write_header(w).map_err(|e| Error::io(out, e))?;
-        for start in (0..n).step_by(chunk) {
-            let end = (start + chunk).min(n);
-            let windows: Vec<_> = (start..end)
-                .into_par_iter()
-                .map(|k| prepare.prepare(&recording.window(k, &params)))
-                .collect();
-            for r in sequencer.push(backend.locate_batch(&windows)?) {
-                results::write_row(w, &r).map_err(|e| Error::io(out, e))?;
+        backend.locate_recording_chunked(&recording, chunk_windows, &mut |decided| {
+            for r in &decided {
+                results::write_row(w, r).map_err(|e| Error::io(out, e))?;
             }
-            progress.windows_done(end - start);
-        }
-        for r in sequencer.finish() {
-            results::write_row(w, &r).map_err(|e| Error::io(out, e))?;
-        }
+            progress.windows_done(decided.len());
+            Ok(())
+        })?;
         Ok(())
     })
 }
@@ -409,13 +384,7 @@ fn write_summary(dir: &Path, summaries: &[RecordingSummary]) -> Result<()> {
         }
         Ok(())
     })?;
-    let json_path = dir.join("summary.json");
-    let text = serde_json::to_string_pretty(summaries).map_err(|e| Error::Param(e.to_string()))?;
-    write_atomic(&json_path, |w| {
-        w.write_all(text.as_bytes())
-            .and_then(|_| w.write_all(b"\n"))
-            .map_err(|e| Error::io(&json_path, e))
-    })
+    write_json(&dir.join("summary.json"), &summaries)
 }
 
 /// Quotes a CSV field when it needs it.

@@ -11,19 +11,22 @@
 //! stride and repeated cyclically when a batch asks for more windows than
 //! the walk has.
 
-use crate::error::Result;
-use crate::fixtures::{random_transform, slab_dipoles, to_odometry, walk};
+use crate::error::{Error, Result};
+#[cfg(feature = "gpu")]
 use crate::gpu::{GpuLocalizer, StageTimes};
-use crate::localizer::{CpuStageTimes, Localizer, PreparedWindow};
+use crate::localizer::{BatchLocalizer, Candidate, CpuStageTimes, Localizer, PreparedWindow};
 use crate::map::{MagneticMap, bco_lattice};
 use crate::params::Params;
-use crate::recording::{MagSample, Recording};
+use crate::recording::Recording;
 use crate::sim::field::{DEFAULT_NEAR_RADIUS, SourceField};
+use crate::sim::room::{random_transform, slab_dipoles, to_odometry, walk};
+use crate::sim::sensor::{Magnetometer, sample_poses};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::path::Path;
+use std::sync::Mutex;
 use std::time::Instant;
 
 /// A synthetic benchmark map and the windows of a walk through it.
@@ -74,23 +77,7 @@ pub fn scene(
         ((params.length + stride * windows_wanted as f64) / 1.2 + 5.0).clamp(20.0, 1200.0);
     let gt = walk(seed, size.min(60.0), seconds, 30.0);
     let odometry = to_odometry(&gt, &random_transform(seed, 50.0));
-    let Some((t0, t1)) = gt.span() else {
-        return Err(crate::Error::Param("empty benchmark walk".into()));
-    };
-    let times: Vec<f64> = (0..((t1 - t0) * 100.0) as usize)
-        .map(|i| t0 + i as f64 / 100.0)
-        .collect();
-    let poses: Vec<_> = times.iter().filter_map(|&t| gt.interpolate(t)).collect();
-    let points: Vec<Vector3<f64>> = poses.iter().map(|p| p.position).collect();
-    let b = field.field_at_many(&points);
-    let mag: Vec<MagSample> = poses
-        .iter()
-        .zip(b)
-        .map(|(p, b)| MagSample {
-            t: p.t,
-            field: p.rotation.inverse() * b,
-        })
-        .collect();
+    let mag = Magnetometer::ideal().record(&sample_poses(&gt, 100.0), &field, 100.0, &mut rng);
     let p = Params { stride, ..*params };
     let rec = Recording::new(
         &odometry,
@@ -100,9 +87,10 @@ pub fn scene(
         Path::new("bench walk"),
     )?;
     let localizer = Localizer::new(&map, params)?;
-    let n = rec.window_count(&p).min(windows_wanted.max(1));
+    let spec = p.windows();
+    let n = rec.window_count(&spec).min(windows_wanted.max(1));
     let windows = (0..n)
-        .map(|k| localizer.prepare(&rec.window(k, &p)))
+        .map(|k| localizer.prepare(&rec.window(k, &spec)))
         .collect();
     Ok(BenchScene {
         map,
@@ -131,6 +119,7 @@ pub enum Stages {
     /// The CPU path.
     Cpu(CpuStageTimes),
     /// The GPU backend.
+    #[cfg(feature = "gpu")]
     Gpu(StageTimes),
 }
 
@@ -151,13 +140,78 @@ pub struct Measurement {
     pub windows_per_s: f64,
     /// Mean votes per window.
     pub votes_per_window: f64,
-    /// Windows found.
+    /// Windows found (decided: a cluster whose confidence passes
+    /// `min_confidence`).
     pub found: usize,
     /// Stage times.
     pub stages: Stages,
 }
 
-/// Times the CPU path on `threads` threads (0: all cores).
+/// A backend that keeps the stage times of the windows it localized, so
+/// that benchmarks time the library's entry point itself.
+struct Timed<'a, B, T> {
+    backend: &'a B,
+    times: Mutex<Option<T>>,
+}
+
+impl<'a, B, T> Timed<'a, B, T> {
+    fn new(backend: &'a B) -> Self {
+        Self {
+            backend,
+            times: Mutex::new(None),
+        }
+    }
+
+    fn times(self) -> Result<T> {
+        self.times
+            .into_inner()
+            .ok()
+            .flatten()
+            .ok_or_else(|| Error::Internal("the benchmark timed no batch".into()))
+    }
+}
+
+impl BatchLocalizer for Timed<'_, Localizer, CpuStageTimes> {
+    fn localizer(&self) -> &Localizer {
+        self.backend
+    }
+
+    fn candidates(&self, windows: &[PreparedWindow]) -> Result<Vec<Candidate>> {
+        let (candidates, times) = self.backend.candidate_batch_timed(windows);
+        *self
+            .times
+            .lock()
+            .map_err(|_| Error::Internal("poisoned lock".into()))? = Some(times);
+        Ok(candidates)
+    }
+
+    fn describe(&self) -> String {
+        self.backend.describe()
+    }
+}
+
+#[cfg(feature = "gpu")]
+impl BatchLocalizer for Timed<'_, GpuLocalizer<'_>, StageTimes> {
+    fn localizer(&self) -> &Localizer {
+        self.backend.localizer()
+    }
+
+    fn candidates(&self, windows: &[PreparedWindow]) -> Result<Vec<Candidate>> {
+        let (candidates, times) = self.backend.candidates_timed(windows)?;
+        *self
+            .times
+            .lock()
+            .map_err(|_| Error::Internal("poisoned lock".into()))? = Some(times);
+        Ok(candidates)
+    }
+
+    fn describe(&self) -> String {
+        self.backend.describe()
+    }
+}
+
+/// Times the CPU path on `threads` threads (0: all cores): the windows
+/// localized and decided through [`BatchLocalizer::locate_windows`].
 pub fn time_cpu(
     scene: &BenchScene,
     windows: &[PreparedWindow],
@@ -166,10 +220,12 @@ pub fn time_cpu(
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .map_err(|e| crate::Error::Param(format!("cannot start {threads} threads: {e}")))?;
+        .map_err(|e| Error::Internal(format!("cannot start {threads} threads: {e}")))?;
+    let timed = Timed::new(&scene.localizer);
     let t = Instant::now();
-    let (results, stages) = pool.install(|| scene.localizer.locate_batch_timed(windows));
+    let results = pool.install(|| timed.locate_windows(windows))?;
     let seconds = t.elapsed().as_secs_f64();
+    let stages = timed.times()?;
     Ok(Measurement {
         nodes: scene.map.len(),
         windows: windows.len(),
@@ -187,15 +243,18 @@ pub fn time_cpu(
     })
 }
 
-/// Times the GPU backend.
+/// Times the GPU backend, like [`time_cpu`].
+#[cfg(feature = "gpu")]
 pub fn time_gpu(
     scene: &BenchScene,
     gpu: &GpuLocalizer,
     windows: &[PreparedWindow],
 ) -> Result<Measurement> {
+    let timed = Timed::new(gpu);
     let t = Instant::now();
-    let (results, stages) = gpu.locate_batch_timed(windows)?;
+    let results = timed.locate_windows(windows)?;
     let seconds = t.elapsed().as_secs_f64();
+    let stages = timed.times()?;
     Ok(Measurement {
         nodes: scene.map.len(),
         windows: windows.len(),

@@ -2,12 +2,17 @@
 //!
 //! Every error a user can cause by what they feed in names the file, the line
 //! and the field, so that `maght` can print it and exit with code 2 without
-//! the user having to guess what went wrong.
+//! the user having to guess what went wrong. Parameters are named as the
+//! library names them (`lambda`, `yaw_scale`); the command line turns those
+//! names into its flags. Failures that are not the user's doing (a GPU that
+//! fails, a broken invariant) are kept apart, so the command line can exit
+//! with 1 for them instead of blaming the input.
 
 use std::path::PathBuf;
 
 /// Everything that can go wrong in the library.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A file could not be opened, read or written.
     #[error("{path}: {source}")]
@@ -40,11 +45,33 @@ pub enum Error {
         message: String,
     },
     /// A parameter is out of its valid range.
-    #[error("invalid parameter: {0}")]
-    Param(String),
+    #[error("invalid parameter: {field} {reason}")]
+    Param {
+        /// The parameter, as the library names it (`lambda`, `yaw_scale`,
+        /// `particles`): the field of the options struct it belongs to.
+        field: String,
+        /// What is wrong with its value ("must be a positive number, got -1").
+        reason: String,
+    },
+    /// A map without a single (usable) node.
+    #[error("the map has no nodes")]
+    EmptyMap,
+    /// A value could not be turned into JSON (an output the library writes).
+    #[error("cannot write {what} as JSON: {source}")]
+    Json {
+        /// What was being written.
+        what: String,
+        /// What serde said.
+        #[source]
+        source: serde_json::Error,
+    },
     /// The GPU backend could not be used or failed.
     #[error("gpu: {0}")]
     Gpu(String),
+    /// A failure that is not the input's fault: a thread pool that cannot
+    /// start, an index that cannot be built, a broken invariant.
+    #[error("internal error: {0}")]
+    Internal(String),
 }
 
 impl Error {
@@ -73,10 +100,26 @@ impl Error {
         }
     }
 
-    /// Whether the error comes from what the user fed in (exit code 2) rather
-    /// than from the machine (GPU failure).
+    /// An [`Error::Param`] for the parameter `field`.
+    pub fn param(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::Param {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// Whether the error comes from what the user fed in (files, flags:
+    /// exit code 2) rather than from the machine or the library itself
+    /// (GPU failures, internal errors, unwritable JSON: exit code 1).
     pub fn is_input_error(&self) -> bool {
-        !matches!(self, Error::Gpu(_))
+        match self {
+            Error::Io { .. }
+            | Error::Parse { .. }
+            | Error::Input { .. }
+            | Error::Param { .. }
+            | Error::EmptyMap => true,
+            Error::Json { .. } | Error::Gpu(_) | Error::Internal(_) => false,
+        }
     }
 }
 

@@ -7,7 +7,7 @@
 use crate::error::{Error, Result};
 use crate::eval::{ErrorAt, EvalOptions, EvalReport, WindowEval, evaluate};
 use crate::io::results::ResultRow;
-use crate::localizer::{Localizer, WindowResult};
+use crate::localizer::{BatchLocalizer, Candidate, Localizer, PreparedWindow, WindowResult};
 use crate::params::Params;
 use crate::pf::{ParticleFilter, PfParams};
 use crate::plot::{Scale, Series, cdf_chart, line_chart};
@@ -20,6 +20,7 @@ use serde::Serialize;
 use std::fmt;
 use std::path::Path;
 use std::str::FromStr;
+use std::sync::Mutex;
 use std::time::Instant;
 
 /// A localization method under test.
@@ -118,6 +119,57 @@ pub struct Run {
     pub yaw_errors_deg: Vec<f64>,
 }
 
+/// The CPU path with every window localized on one thread and timed (the
+/// windows spread over all cores), so that MagHT and the particle filter
+/// are compared on equal terms whatever the number of cores.
+struct OneThreadEach<'a> {
+    localizer: &'a Localizer,
+    /// Sum of the per-window times (s).
+    seconds: Mutex<f64>,
+}
+
+impl<'a> OneThreadEach<'a> {
+    fn new(localizer: &'a Localizer) -> Self {
+        Self {
+            localizer,
+            seconds: Mutex::new(0.0),
+        }
+    }
+
+    /// Mean time per window over `n` windows (ms).
+    fn ms_per_window(&self, n: usize) -> f64 {
+        let total = self.seconds.lock().map_or(f64::NAN, |s| *s);
+        1e3 * total / n.max(1) as f64
+    }
+}
+
+impl BatchLocalizer for OneThreadEach<'_> {
+    fn localizer(&self) -> &Localizer {
+        self.localizer
+    }
+
+    fn candidates(&self, windows: &[PreparedWindow]) -> Result<Vec<Candidate>> {
+        let timed: Vec<(Candidate, f64)> = windows
+            .par_iter()
+            .map(|w| {
+                let t = Instant::now();
+                let c = self.localizer.candidate(w);
+                (c, t.elapsed().as_secs_f64())
+            })
+            .collect();
+        let mut seconds = self
+            .seconds
+            .lock()
+            .map_err(|_| Error::Internal("poisoned lock".into()))?;
+        *seconds += timed.iter().map(|t| t.1).sum::<f64>();
+        Ok(timed.into_iter().map(|t| t.0).collect())
+    }
+
+    fn describe(&self) -> String {
+        "cpu (one thread per window)".into()
+    }
+}
+
 /// Localizes every window of the simulation's query with `method`.
 ///
 /// Timing: every window is localized on one thread, and the mean of the
@@ -136,42 +188,23 @@ pub fn localize(
         params.lambda,
         Path::new("simulated query"),
     )?;
-    let n = recording.window_count(params);
+    let n = recording.window_count(&params.windows());
     match method {
         Method::Maght | Method::MaghtPlain => {
+            // The paper's method keeps every cluster.
             let params = Params {
                 refine: method == Method::Maght,
+                min_confidence: if method == Method::Maght {
+                    params.min_confidence
+                } else {
+                    0.0
+                },
                 ..*params
             };
             let localizer = Localizer::new(&sim.map, &params)?;
-            let windows: Vec<_> = (0..n)
-                .into_par_iter()
-                .map(|k| localizer.prepare(&recording.window(k, &params)))
-                .collect();
-            let timed: Vec<(WindowResult, f64)> = windows
-                .par_iter()
-                .map(|w| {
-                    let t = Instant::now();
-                    let r = localizer.locate_one(w);
-                    (r, t.elapsed().as_secs_f64())
-                })
-                .collect();
-            let ms = 1e3 * timed.iter().map(|t| t.1).sum::<f64>() / n.max(1) as f64;
-            let mut results: Vec<WindowResult> = timed.into_iter().map(|t| t.0).collect();
-            // The paper's method keeps every cluster.
-            let min_confidence = if method == Method::Maght {
-                params.min_confidence
-            } else {
-                0.0
-            };
-            crate::confidence::decide(
-                &mut results,
-                &[],
-                &[],
-                &params.confidence_model,
-                min_confidence,
-            );
-            Ok((results, ms))
+            let timed = OneThreadEach::new(&localizer);
+            let results = timed.locate_recording(&recording)?;
+            Ok((results, timed.ms_per_window(n)))
         }
         Method::Pf(particles) => {
             // The particle filter is a 2-D method at a fixed walking height.
@@ -179,7 +212,7 @@ pub fn localize(
             // ground truth, to 5 cm), an advantage MagHT does not get: one
             // filter per height, each window run by the filter of its own.
             let height_of = |k: usize| {
-                let w = recording.window(k, params);
+                let w = recording.window(k, &params.windows());
                 let zs: Vec<f64> = sim
                     .query
                     .ground_truth

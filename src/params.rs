@@ -3,13 +3,15 @@
 
 use crate::confidence::ConfidenceModel;
 use crate::error::{Error, Result};
+use crate::recording::WindowSpec;
+use crate::validate::{fraction, non_negative, positive};
+use serde::{Deserialize, Serialize};
 
 /// The operating point of the rejection rule, chosen by `maght calibrate`:
 /// the lowest threshold at which every simulated scene has at most 0.5 %
 /// false positives on unmapped floors and at least 0.95 precision in mapped
 /// areas (see EXPERIMENTS.md).
 pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.86;
-use serde::{Deserialize, Serialize};
 
 /// MagHT parameters. Every field is a flag of `maght locate`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -32,12 +34,12 @@ pub struct Params {
     /// Distance along the path between window starts (m). Contract default: 1.
     pub stride: f64,
     /// Refine the cluster estimate by least squares on the field residuals
-    /// (see [`crate::refine`]); `false` gives the paper's plain centroid.
+    /// (see [`refine`](crate::refine)); `false` gives the paper's plain centroid.
     pub refine: bool,
     /// Huber threshold of the refinement's robust loss (µT).
     pub huber: f64,
     /// Windows whose calibrated probability of being correct is below this
-    /// are reported as `none` (see [`crate::confidence`]); 0 keeps every
+    /// are reported as `none` (see [`confidence`](crate::confidence)); 0 keeps every
     /// cluster, as the paper does.
     pub min_confidence: f64,
     /// The model that gives that probability.
@@ -69,44 +71,36 @@ impl Params {
         self.eps.unwrap_or(self.lambda)
     }
 
-    /// Checks every parameter's range; the error names the flag.
+    /// How recordings are cut into windows (`length`, `stride`).
+    pub fn windows(&self) -> WindowSpec {
+        WindowSpec {
+            length: self.length,
+            stride: self.stride,
+        }
+    }
+
+    /// Checks every parameter's range; the error names the parameter.
     pub fn validate(&self) -> Result<()> {
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(Error::Param(format!(
-                    "--{name} must be a positive number, got {v}"
-                )))
-            }
-        };
         positive("lambda", self.lambda)?;
-        positive("yaw-scale", self.yaw_scale)?;
+        positive("yaw_scale", self.yaw_scale)?;
         positive("eps", self.eps())?;
-        positive("delta-max", self.delta_max)?;
+        positive("delta_max", self.delta_max)?;
         positive("length", self.length)?;
         positive("stride", self.stride)?;
         positive("huber", self.huber)?;
-        if !(self.alpha.is_finite() && self.alpha >= 0.0) {
-            return Err(Error::Param(format!(
-                "--alpha must be a non-negative number, got {}",
-                self.alpha
-            )));
-        }
-        if !(0.0..=1.0).contains(&self.min_confidence) {
-            return Err(Error::Param(format!(
-                "--min-confidence must be between 0 and 1, got {}",
-                self.min_confidence
-            )));
-        }
+        non_negative("alpha", self.alpha)?;
+        fraction("min_confidence", self.min_confidence)?;
         if self.min_pts == 0 {
-            return Err(Error::Param("--min-pts must be at least 1".into()));
+            return Err(Error::param("min_pts", "must be at least 1"));
         }
         if self.length < self.lambda {
-            return Err(Error::Param(format!(
-                "--length ({}) must be at least --lambda ({})",
-                self.length, self.lambda
-            )));
+            return Err(Error::param(
+                "length",
+                format!(
+                    "({}) must be at least lambda ({})",
+                    self.length, self.lambda
+                ),
+            ));
         }
         Ok(())
     }

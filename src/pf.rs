@@ -68,6 +68,7 @@ use crate::map::interp::FieldInterpolator;
 use crate::params::Params;
 use crate::recording::{Measurement, Recording, Window};
 use crate::transform::{GravityTransform, wrap_angle};
+use crate::validate::{at_least, fraction, non_negative, positive};
 use nalgebra::Vector3;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -79,7 +80,8 @@ use std::ops::Range;
 use std::time::{Duration, Instant};
 
 /// What the likelihood compares.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Likelihood {
     /// The full 3-D field, rotated into `w` by the particle's yaw: yaw is
@@ -163,68 +165,24 @@ impl Default for PfParams {
 }
 
 impl PfParams {
-    /// Checks every parameter's range; the error names the flag.
+    /// Checks every parameter's range; the error names the parameter.
     pub fn validate(&self) -> Result<()> {
-        let check = |ok: bool, name: &str, v: f64, what: &str| {
-            if ok {
-                Ok(())
-            } else {
-                Err(Error::Param(format!("--{name} must be {what}, got {v}")))
-            }
-        };
-        let positive = |v: f64| v.is_finite() && v > 0.0;
-        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
-        if self.particles < 2 {
-            return Err(Error::Param(format!(
-                "--particles must be at least 2, got {}",
-                self.particles
-            )));
+        at_least("particles", self.particles, 2)?;
+        positive("sigma", self.sigma)?;
+        positive("floor", self.floor)?;
+        positive("update_step", self.update_step)?;
+        non_negative("pos_noise", self.pos_noise)?;
+        non_negative("yaw_noise", self.yaw_noise)?;
+        if let Some(h) = self.height
+            && !h.is_finite()
+        {
+            return Err(Error::param(
+                "height",
+                format!("must be a finite number, got {h}"),
+            ));
         }
-        check(
-            positive(self.sigma),
-            "pf-sigma",
-            self.sigma,
-            "a positive number",
-        )?;
-        check(
-            positive(self.floor),
-            "pf-floor",
-            self.floor,
-            "a positive number",
-        )?;
-        check(
-            positive(self.update_step),
-            "pf-step",
-            self.update_step,
-            "a positive number",
-        )?;
-        check(
-            non_negative(self.pos_noise),
-            "pf-pos-noise",
-            self.pos_noise,
-            "a non-negative number",
-        )?;
-        check(
-            non_negative(self.yaw_noise),
-            "pf-yaw-noise",
-            self.yaw_noise,
-            "a non-negative number",
-        )?;
-        if let Some(h) = self.height {
-            check(h.is_finite(), "pf-height", h, "a finite number")?;
-        }
-        check(
-            self.resample_ess.is_finite() && (0.0..=1.0).contains(&self.resample_ess),
-            "pf-ess",
-            self.resample_ess,
-            "between 0 and 1",
-        )?;
-        check(
-            positive(self.converge_std),
-            "pf-converge-std",
-            self.converge_std,
-            "a positive number",
-        )
+        fraction("resample_ess", self.resample_ess)?;
+        positive("converge_std", self.converge_std)
     }
 }
 
@@ -361,9 +319,7 @@ impl ParticleFilter {
     pub fn new(map: &MagneticMap, params: &Params, pf: PfParams) -> Result<ParticleFilter> {
         params.validate()?;
         pf.validate()?;
-        let (lo, hi) = map
-            .bounds()
-            .ok_or_else(|| Error::Param("the map has no nodes".into()))?;
+        let (lo, hi) = map.bounds().ok_or(Error::EmptyMap)?;
         let height = pf.height.unwrap_or(0.5 * (lo.z + hi.z));
         let interp = FieldInterpolator::new(map, params.lambda);
         let cell = params.lambda;
@@ -380,11 +336,14 @@ impl ParticleFilter {
             })
             .collect();
         if cells.is_empty() {
-            return Err(Error::Param(format!(
-                "the map has no nodes near the particle filter's walking height z = {height:.3} m \
-                 (the map spans z from {:.3} to {:.3} m); set --pf-height",
-                lo.z, hi.z
-            )));
+            return Err(Error::param(
+                "height",
+                format!(
+                    "{height:.3} m is not near any map node (the map spans z from {:.3} to {:.3} m): \
+                     the particle filter walks at one height; choose one inside the map",
+                    lo.z, hi.z
+                ),
+            ));
         }
         Ok(ParticleFilter {
             pf,
@@ -413,13 +372,13 @@ impl ParticleFilter {
 
     /// Filters window `k` of `recording`.
     pub fn locate_window(&self, recording: &Recording, k: usize) -> PfWindow {
-        self.locate(&recording.window(k, &self.params))
+        self.locate(&recording.window(k, &self.params.windows()))
     }
 
     /// Filters every window of `recording`, in parallel over windows; the
     /// output is in window order and does not depend on the thread count.
     pub fn locate_all(&self, recording: &Recording) -> Vec<PfWindow> {
-        self.locate_range(recording, 0..recording.window_count(&self.params))
+        self.locate_range(recording, 0..recording.window_count(&self.params.windows()))
     }
 
     /// Filters windows `range` of `recording` (indices past the last window
@@ -430,7 +389,7 @@ impl ParticleFilter {
         range
             .into_par_iter()
             .map_init(Particles::default, |particles, k| {
-                self.run(&recording.window(k, &self.params), particles)
+                self.run(&recording.window(k, &self.params.windows()), particles)
             })
             .collect()
     }
@@ -660,7 +619,7 @@ impl ParticleFilter {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fixtures::{dipole_field, lattice_map};
+    use crate::sim::room::{dipole_field, lattice_map};
     use crate::transform::angle_diff;
 
     const WEIGHTS: [f64; 6] = [0.05, 0.3, 0.0, 0.15, 0.42, 0.08];

@@ -20,10 +20,28 @@
 //!    reduce the lever-arm effect of yaw errors on the votes.
 
 use crate::error::{Error, Result};
-use crate::params::Params;
 use crate::trajectory::Trajectory;
 use nalgebra::{UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
+
+/// How a recording is cut into windows: window k covers the path lengths
+/// `[k·stride, k·stride + length]` (the contract's "Windows").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowSpec {
+    /// Window length along the travelled path (m). Contract default: 12.
+    pub length: f64,
+    /// Distance along the path between window starts (m). Contract default: 1.
+    pub stride: f64,
+}
+
+impl Default for WindowSpec {
+    fn default() -> Self {
+        Self {
+            length: 12.0,
+            stride: 1.0,
+        }
+    }
+}
 
 /// One magnetometer sample in the body frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -131,6 +149,11 @@ impl Recording {
         })
     }
 
+    /// The down-sampling step λ the measurements were binned with (m).
+    pub fn lambda(&self) -> f64 {
+        self.lambda
+    }
+
     /// Total travelled path length (m).
     pub fn path_length(&self) -> f64 {
         self.samples.last().map_or(0.0, |s| s.path)
@@ -138,26 +161,26 @@ impl Recording {
 
     /// Number of full-length windows: k = 0, 1, ... while `k·stride + length`
     /// does not exceed the path length.
-    pub fn window_count(&self, params: &Params) -> usize {
+    pub fn window_count(&self, spec: &WindowSpec) -> usize {
         let total = self.path_length();
-        if total + 1e-9 < params.length {
+        if total + 1e-9 < spec.length {
             0
         } else {
-            ((total - params.length) / params.stride + 1e-9).floor() as usize + 1
+            ((total - spec.length) / spec.stride + 1e-9).floor() as usize + 1
         }
     }
 
     /// Like [`Recording::window_count`], but a recording too short for a
     /// single window is an error naming the file.
-    pub fn require_windows(&self, params: &Params) -> Result<usize> {
-        match self.window_count(params) {
+    pub fn require_windows(&self, spec: &WindowSpec) -> Result<usize> {
+        match self.window_count(spec) {
             0 => Err(Error::input(
                 &self.source,
                 format!(
                     "recording too short: its path length is {:.2} m, less than one window ({} m); \
-                     use a shorter --length",
+                     use shorter windows",
                     self.path_length(),
-                    params.length
+                    spec.length
                 ),
             )),
             n => Ok(n),
@@ -165,9 +188,9 @@ impl Recording {
     }
 
     /// Window `k` (see the module documentation).
-    pub fn window(&self, k: usize, params: &Params) -> Window {
-        let s0 = k as f64 * params.stride;
-        let s1 = s0 + params.length;
+    pub fn window(&self, k: usize, spec: &WindowSpec) -> Window {
+        let s0 = k as f64 * spec.stride;
+        let s1 = s0 + spec.length;
         // Raw samples in [s0, s1] give the window's time span.
         let first = self.samples.partition_point(|s| s.path < s0);
         let end = self.samples.partition_point(|s| s.path <= s1);
@@ -202,9 +225,9 @@ impl Recording {
     }
 
     /// All windows, in order.
-    pub fn windows(&self, params: &Params) -> Vec<Window> {
-        (0..self.window_count(params))
-            .map(|k| self.window(k, params))
+    pub fn windows(&self, spec: &WindowSpec) -> Vec<Window> {
+        (0..self.window_count(spec))
+            .map(|k| self.window(k, spec))
             .collect()
     }
 }
@@ -266,7 +289,7 @@ mod tests {
             Recording::new(&odo, &mag, &UnitQuaternion::identity(), 0.5, Path::new("m")).unwrap();
         let f = rec.samples[100].field;
         assert!((f.y.atan2(f.x) - yaw).abs() < 1e-9);
-        let params = Params::default();
+        let params = WindowSpec::default();
         // 19.99 m of path: windows k = 0..=7 (k + 12 <= 19.99).
         assert_eq!(rec.window_count(&params), 8);
         let w = rec.window(3, &params);
@@ -316,7 +339,7 @@ mod tests {
             Path::new("m"),
         )
         .unwrap();
-        let params = Params::default();
+        let params = WindowSpec::default();
         let w = rec.window(0, &params);
         assert_eq!(w.measurements.len(), 24);
     }

@@ -21,13 +21,13 @@
 //! own random frame.
 
 use maght::GravityTransform;
-use maght::align::fixtures::{
+use maght::io::map_csv;
+use maght::sim::room::random_transform;
+use maght::sim::scene::{Scene, SceneKind};
+use maght::testkit::align_pairs::{
     BAND, FLOOR_HEIGHT, Footprint, MapPair, PAIR_BUILDING, SceneRegion, building, overlapping_pair,
     pair_at_heights, pair_disc, sample_map, scene_pair, scene_pair_from, two_floor_building,
 };
-use maght::fixtures::random_transform;
-use maght::io::map_csv;
-use maght::sim::scene::{Scene, SceneKind};
 use maght::transform::angle_diff;
 use nalgebra::Vector3;
 use serde_json::Value;

@@ -5,11 +5,12 @@
 
 mod common;
 
-use maght::gpu::{GpuLocalizer, GpuOptions, open_backend};
-use maght::localizer::BatchLocalizer;
-use maght::{Backend, Localizer, PreparedWindow, WindowResult};
+use maght::backend::open;
+use maght::gpu::{GpuLocalizer, GpuOptions};
+use maght::{Backend, BatchLocalizer, Localizer, PreparedWindow, WindowResult};
 
-/// Localizes the windows with `backend` through the helper the commands use.
+/// Localizes and decides the windows with `backend`, opened the way the
+/// commands open it.
 fn case(
     backend: Backend,
     localizer: &Localizer,
@@ -18,11 +19,11 @@ fn case(
     if backend == Backend::Gpu {
         common::gpu()?;
     }
-    let opened = open_backend(backend, localizer).expect("the backend opens");
+    let opened = open(backend, localizer).expect("the backend opens");
     Some(
         opened
             .localizer
-            .locate_batch(windows)
+            .locate_windows(windows)
             .expect("the batch runs"),
     )
 }
@@ -43,7 +44,7 @@ fn oracle_scenarios_agree_across_backends() {
         let auto = case(Backend::Auto, &localizer, &windows).expect("auto always runs");
         common::assert_same_results(&auto, &cpu);
         let Some(gpu) = case(Backend::Gpu, &localizer, &windows) else {
-            return;
+            continue;
         };
         let identical = common::assert_same_results(&gpu, &cpu);
         eprintln!(
@@ -58,8 +59,8 @@ fn gpu_backend_reports_stage_times() {
     let Some(gpu) = common::gpu() else { return };
     let (localizer, windows) = common::oracle_windows(4);
     let backend = GpuLocalizer::with_gpu(&localizer, gpu, GpuOptions::default()).unwrap();
-    let (results, times) = backend.locate_batch_timed(&windows).unwrap();
-    common::assert_same_results(&results, &localizer.locate_batch(&windows));
+    let (results, times) = backend.candidates_timed(&windows).unwrap();
+    common::assert_same_results(&results, &localizer.candidate_batch(&windows));
     assert_eq!(times.windows, windows.len());
     assert_eq!(times.cpu_path_windows, 0);
     assert_eq!(
@@ -85,7 +86,8 @@ fn gpu_backend_reports_stage_times() {
 
 /// The oracle scenario of seed 7 written as the three input files.
 fn write_scenario(dir: &std::path::Path) -> [std::path::PathBuf; 3] {
-    use maght::fixtures::{oracle, random_transform};
+    use maght::sim::room::random_transform;
+    use maght::testkit::oracle;
     let scenario = oracle(7, random_transform(7, 50.0));
     let files = [
         dir.join("map.csv"),

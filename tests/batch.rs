@@ -1,7 +1,9 @@
 //! `maght batch`: determinism, equality with `locate`, failures reported
 //! by name, kill-and-resume, bounded memory.
 
-use maght::fixtures::{random_transform, room_walk, write_files};
+use maght::sim::room::random_transform;
+
+use maght::testkit::{room_walk, write_scenario};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -32,7 +34,7 @@ fn dataset(dir: &Path, n: usize, seconds: f64) -> (PathBuf, PathBuf) {
             seconds,
             random_transform(200 + i as u64, 100.0),
         );
-        let files = write_files(&sc, &sub).unwrap();
+        let files = write_scenario(&sc, &sub).unwrap();
         map = files.map.clone();
         // Relative paths are relative to the manifest's folder.
         manifest.push_str(&format!(

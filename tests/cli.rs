@@ -1,7 +1,11 @@
 //! End-to-end tests of the `maght` binary on the file contract, and its
 //! behaviour on bad input.
 
-use maght::fixtures::{ScenarioFiles, oracle, random_transform, write_files};
+use maght::sim::room::random_transform;
+
+use maght::io::dataset::DatasetFiles;
+
+use maght::testkit::{oracle, write_scenario};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -12,15 +16,15 @@ fn maght(args: &[&str]) -> Output {
         .expect("the maght binary runs")
 }
 
-fn scenario(dir: &Path) -> ScenarioFiles {
-    write_files(&oracle(1, random_transform(21, 300.0)), dir).unwrap()
+fn scenario(dir: &Path) -> DatasetFiles {
+    write_scenario(&oracle(1, random_transform(21, 300.0)), dir).unwrap()
 }
 
 fn p(path: &Path) -> &str {
     path.to_str().unwrap()
 }
 
-fn locate(files: &ScenarioFiles, out: &Path, extra: &[&str]) -> Output {
+fn locate(files: &DatasetFiles, out: &Path, extra: &[&str]) -> Output {
     let mut args = vec![
         "locate",
         "--map",
@@ -137,7 +141,7 @@ fn locate_is_deterministic_and_independent_of_jobs() {
 /// Writes `content` over one of the scenario's files, runs locate, and
 /// checks: exit code 2, the message names the file (and line), no panic,
 /// no results file.
-fn bad_input(which: fn(&ScenarioFiles) -> &PathBuf, content: &str, expect: &str) {
+fn bad_input(which: fn(&DatasetFiles) -> &PathBuf, content: &str, expect: &str) {
     let dir = tempfile::tempdir().unwrap();
     let files = scenario(dir.path());
     std::fs::write(which(&files), content).unwrap();
@@ -156,13 +160,13 @@ fn bad_input(which: fn(&ScenarioFiles) -> &PathBuf, content: &str, expect: &str)
     assert!(leftovers.is_empty(), "temporary files left behind");
 }
 
-fn map_of(f: &ScenarioFiles) -> &PathBuf {
+fn map_of(f: &DatasetFiles) -> &PathBuf {
     &f.map
 }
-fn mag_of(f: &ScenarioFiles) -> &PathBuf {
+fn mag_of(f: &DatasetFiles) -> &PathBuf {
     &f.mag
 }
-fn odo_of(f: &ScenarioFiles) -> &PathBuf {
+fn odo_of(f: &DatasetFiles) -> &PathBuf {
     &f.odometry
 }
 

@@ -4,20 +4,20 @@
 
 mod common;
 
-use maght::confidence::{Sequencer, decide};
 use maght::eval::{EvalOptions, evaluate};
-use maght::fixtures::{oracle, random_transform, room_walk};
 use maght::gpu::{GpuLocalizer, GpuOptions};
 use maght::io::results::ResultRow;
-use maght::localizer::BatchLocalizer;
+use maght::localizer::decision::{Sequencer, decide};
 use maght::recording::Recording;
-use maght::{Localizer, Params, PreparedWindow, WindowResult};
+use maght::sim::room::random_transform;
+use maght::testkit::{oracle, room_walk};
+use maght::{BatchLocalizer, Candidate, Localizer, Params, PreparedWindow, WindowResult};
 use nalgebra::UnitQuaternion;
 use std::path::Path;
 
 fn windows(
     localizer: &Localizer,
-    scenario: &maght::fixtures::Scenario,
+    scenario: &maght::testkit::Scenario,
     params: &Params,
 ) -> Vec<PreparedWindow> {
     let rec = Recording::new(
@@ -28,10 +28,26 @@ fn windows(
         Path::new("mag"),
     )
     .unwrap();
-    rec.windows(params)
+    rec.windows(&params.windows())
         .iter()
         .map(|w| localizer.prepare(w))
         .collect()
+}
+
+/// The paper's rule: every cluster is reported.
+fn every_cluster(candidates: &[Candidate], params: &Params) -> Vec<WindowResult> {
+    decide(candidates, &[], &[], &params.confidence_model, 0.0)
+}
+
+/// The decision with the parameters' threshold.
+fn decided(candidates: &[Candidate], params: &Params) -> Vec<WindowResult> {
+    decide(
+        candidates,
+        &[],
+        &[],
+        &params.confidence_model,
+        params.min_confidence,
+    )
 }
 
 /// A walk through one room localized against the map of another room of
@@ -44,15 +60,13 @@ fn a_walk_outside_the_map_is_none() {
     let other = oracle(8, random_transform(5, 10.0)).map;
     let localizer = Localizer::new(&other, &params).unwrap();
     let w = windows(&localizer, &walk, &params);
-    let mut results = localizer.locate_batch(&w);
-    let clusters = results.iter().filter(|r| r.pose.is_some()).count();
-    decide(
-        &mut results,
-        &[],
-        &[],
-        &params.confidence_model,
-        params.min_confidence,
-    );
+    let candidates = localizer.candidate_batch(&w);
+    let clusters = every_cluster(&candidates, &params)
+        .iter()
+        .filter(|r| r.pose.is_some())
+        .count();
+    let results = decided(&candidates, &params);
+    assert_eq!(results, localizer.locate_windows(&w).unwrap());
     let found = results.iter().filter(|r| r.pose.is_some()).count();
     eprintln!(
         "{} windows: {clusters} with a cluster, {found} found after the decision",
@@ -81,15 +95,9 @@ fn correct_windows_survive_the_decision() {
     let sc = oracle(1, random_transform(11, 100.0));
     let localizer = Localizer::new(&sc.map, &params).unwrap();
     let w = windows(&localizer, &sc, &params);
-    let raw = localizer.locate_batch(&w);
-    let mut decided = raw.clone();
-    decide(
-        &mut decided,
-        &[],
-        &[],
-        &params.confidence_model,
-        params.min_confidence,
-    );
+    let candidates = localizer.candidate_batch(&w);
+    let raw = every_cluster(&candidates, &params);
+    let decided = decided(&candidates, &params);
     let score = |r: &[WindowResult]| {
         let rows: Vec<ResultRow> = r.iter().map(ResultRow::from).collect();
         evaluate(
@@ -122,16 +130,9 @@ fn chunking_does_not_change_the_decision() {
     let sc = room_walk(7, 3, 20.0, 60.0, random_transform(4, 100.0));
     let own = Localizer::new(&oracle(7, random_transform(1, 1.0)).map, &params).unwrap();
     let foreign = Localizer::new(&oracle(8, random_transform(1, 1.0)).map, &params).unwrap();
-    let mut raw = own.locate_batch(&windows(&own, &sc, &params));
-    raw.extend(foreign.locate_batch(&windows(&foreign, &sc, &params)));
-    let mut whole = raw.clone();
-    decide(
-        &mut whole,
-        &[],
-        &[],
-        &params.confidence_model,
-        params.min_confidence,
-    );
+    let mut raw = own.candidate_batch(&windows(&own, &sc, &params));
+    raw.extend(foreign.candidate_batch(&windows(&foreign, &sc, &params)));
+    let whole = decided(&raw, &params);
     for chunk in [1, 2, 3, 4, 7, 1000] {
         let mut seq = Sequencer::new(params.confidence_model, params.min_confidence);
         let mut streamed = Vec::new();
@@ -156,25 +157,11 @@ fn both_backends_decide_alike() {
     let sc = room_walk(7, 3, 20.0, 60.0, random_transform(4, 100.0));
     let localizer = Localizer::new(&oracle(7, random_transform(1, 1.0)).map, &params).unwrap();
     let w = windows(&localizer, &sc, &params);
-    let mut cpu = localizer.locate_batch(&w);
-    let mut gpu = GpuLocalizer::with_gpu(&localizer, gpu, GpuOptions::default())
+    let cpu = localizer.locate_windows(&w).unwrap();
+    let gpu = GpuLocalizer::with_gpu(&localizer, gpu, GpuOptions::default())
         .unwrap()
-        .locate_batch(&w)
+        .locate_windows(&w)
         .unwrap();
-    decide(
-        &mut cpu,
-        &[],
-        &[],
-        &params.confidence_model,
-        params.min_confidence,
-    );
-    decide(
-        &mut gpu,
-        &[],
-        &[],
-        &params.confidence_model,
-        params.min_confidence,
-    );
     assert_eq!(
         cpu.iter().map(|r| r.pose.is_some()).collect::<Vec<_>>(),
         gpu.iter().map(|r| r.pose.is_some()).collect::<Vec<_>>()

@@ -17,7 +17,7 @@ fn tiny_chunks_and_oversize_windows_give_cpu_results() {
     for w in windows.iter_mut().step_by(3) {
         w.samples.truncate(w.samples.len() / 2);
     }
-    let cpu = localizer.locate_batch(&windows);
+    let cpu = localizer.candidate_batch(&windows);
     let mut votes: Vec<usize> = cpu.iter().map(|r| r.votes).collect();
     votes.sort_unstable();
     // A vote chunk smaller than the largest windows: those go to the CPU path.
@@ -37,7 +37,7 @@ fn tiny_chunks_and_oversize_windows_give_cpu_results() {
         },
     ] {
         let backend = GpuLocalizer::with_gpu(&localizer, gpu.clone(), options).unwrap();
-        let (results, times) = backend.locate_batch_timed(&windows).unwrap();
+        let (results, times) = backend.candidates_timed(&windows).unwrap();
         common::assert_same_results(&results, &cpu);
         assert!(times.sample_chunks > 1, "{options:?}: {times:?}");
         assert!(times.vote_chunks > 1, "{options:?}: {times:?}");
@@ -73,9 +73,9 @@ fn odd_windows_are_routed_and_never_dropped() {
     odd(&|s| s[2].hx *= 1.5);
     odd(&|s| s[0].px = f32::INFINITY);
     odd(&|s| s.iter_mut().for_each(|s| s.delta = 0.0));
-    let cpu = localizer.locate_batch(&windows);
+    let cpu = localizer.candidate_batch(&windows);
     let backend = GpuLocalizer::with_gpu(&localizer, gpu, GpuOptions::default()).unwrap();
-    let (results, times) = backend.locate_batch_timed(&windows).unwrap();
+    let (results, times) = backend.candidates_timed(&windows).unwrap();
     common::assert_same_results(&results, &cpu);
     // δ beyond reach, the bad heading and the infinite position.
     assert_eq!(times.cpu_path_windows, 3, "{times:?}");
@@ -83,7 +83,7 @@ fn odd_windows_are_routed_and_never_dropped() {
     assert_eq!(cpu[n - 7].votes, 0);
     assert_eq!(cpu[n - 6].votes, 0);
     // An empty batch.
-    assert!(backend.locate_batch_timed(&[]).unwrap().0.is_empty());
+    assert!(backend.candidates_timed(&[]).unwrap().0.is_empty());
 }
 
 /// A map of 70 000 nodes whose features crowd the 3×3 feature cells around
@@ -139,13 +139,13 @@ fn crowded_feature_cells_stay_exact() {
             samples: (0..3).map(|k| sample(k + w)).collect(),
         })
         .collect();
-    let cpu = localizer.locate_batch(&windows);
+    let cpu = localizer.candidate_batch(&windows);
     assert!(
         cpu.iter().all(|r| r.votes > 10_000),
         "the windows should cast many votes"
     );
     let backend = GpuLocalizer::with_gpu(&localizer, gpu.clone(), GpuOptions::default()).unwrap();
-    let (results, times) = backend.locate_batch_timed(&windows).unwrap();
+    let (results, times) = backend.candidates_timed(&windows).unwrap();
     common::assert_same_results(&results, &cpu);
     let capped = gpu.adapter_info().name.contains("llvmpipe");
     eprintln!(

@@ -5,11 +5,12 @@
 mod common;
 
 use maght::eval::{EvalOptions, evaluate};
-use maght::fixtures::{oracle, random_transform};
 use maght::gpu::{GpuLocalizer, GpuOptions};
 use maght::io::results::ResultRow;
 use maght::localizer::BatchLocalizer;
 use maght::recording::Recording;
+use maght::sim::room::random_transform;
+use maght::testkit::oracle;
 use maght::transform::angle_diff;
 use maght::{Backend, Localizer, Params, WindowResult};
 use nalgebra::UnitQuaternion;
@@ -24,8 +25,13 @@ fn run(
 ) -> (
     Vec<WindowResult>,
     maght::GravityTransform,
-    maght::fixtures::Scenario,
+    maght::testkit::Scenario,
 ) {
+    // The oracle checks the algorithm itself: every cluster is reported.
+    let params = Params {
+        min_confidence: 0.0,
+        ..params
+    };
     let truth = random_transform(frame_seed, 200.0);
     let scenario = oracle(field_seed, truth);
     let rec = Recording::new(
@@ -38,16 +44,16 @@ fn run(
     .unwrap();
     let localizer = Localizer::new(&scenario.map, &params).unwrap();
     let windows: Vec<_> = rec
-        .windows(&params)
+        .windows(&params.windows())
         .iter()
         .map(|w| localizer.prepare(w))
         .collect();
     let results = match backend {
-        Backend::Cpu => localizer.locate_batch(&windows),
+        Backend::Cpu => localizer.locate_windows(&windows).unwrap(),
         Backend::Gpu => {
             let gpu = common::gpu().expect("the GPU cases check for an adapter first");
             let gpu = GpuLocalizer::with_gpu(&localizer, gpu, GpuOptions::default()).unwrap();
-            gpu.locate_batch(&windows).unwrap()
+            gpu.locate_windows(&windows).unwrap()
         }
         Backend::Auto => panic!("the oracle runs each backend explicitly"),
     };

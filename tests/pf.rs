@@ -4,11 +4,12 @@
 //! `maght eval --error-at end`.
 
 use maght::eval::{ErrorAt, EvalOptions, EvalReport, evaluate};
-use maght::fixtures::{Scenario, oracle, random_transform, write_files};
 use maght::io::results::ResultRow;
 use maght::pf::{ParticleFilter, PfParams, PfWindow};
 use maght::recording::Recording;
-use maght::{MagneticMap, Params};
+use maght::sim::room::random_transform;
+use maght::testkit::{Scenario, oracle, write_scenario};
+use maght::{BatchLocalizer, MagneticMap, Params};
 use nalgebra::UnitQuaternion;
 use std::path::Path;
 use std::process::Command;
@@ -158,7 +159,7 @@ fn reproducible_given_the_seed_whatever_the_threads() {
 #[test]
 fn cli_locate_pf_then_eval_at_the_end() {
     let dir = tempfile::tempdir().unwrap();
-    let files = write_files(&oracle(1, random_transform(21, 300.0)), dir.path()).unwrap();
+    let files = write_scenario(&oracle(1, random_transform(21, 300.0)), dir.path()).unwrap();
     let out = dir.path().join("pf.csv");
     let tum = dir.path().join("pf.tum");
     let json = dir.path().join("eval.json");
@@ -303,14 +304,15 @@ fn compare_with_maght() {
                 let locate = |map: &MagneticMap| -> (Vec<ResultRow>, f64, usize) {
                     one_thread.install(|| match method {
                         "maght" => {
-                            let localizer = Localizer::new(map, &params).unwrap();
-                            let prepared: Vec<_> = rec
-                                .windows(&params)
-                                .iter()
-                                .map(|w| localizer.prepare(w))
-                                .collect();
+                            // The paper's rule, as in its comparison: every
+                            // cluster is reported.
+                            let p = Params {
+                                min_confidence: 0.0,
+                                ..params
+                            };
+                            let localizer = Localizer::new(map, &p).unwrap();
                             let t = Instant::now();
-                            let r = localizer.locate_batch(&prepared);
+                            let r = localizer.locate_recording(&rec).unwrap();
                             let secs = t.elapsed().as_secs_f64();
                             (r.iter().map(ResultRow::from).collect(), secs, 0)
                         }

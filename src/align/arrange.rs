@@ -82,12 +82,13 @@ fn find(parent: &mut [usize], mut x: usize) -> usize {
 /// The arrangement of `n` maps from `edges` in the frame of map `reference`.
 pub fn arrange(n: usize, edges: &[Edge], reference: usize) -> Result<Arrangement> {
     if reference >= n {
-        return Err(Error::Param(format!(
-            "reference map {reference} does not exist ({n} maps)"
-        )));
+        return Err(Error::param(
+            "reference",
+            format!("map {reference} does not exist ({n} maps)"),
+        ));
     }
     if let Some(e) = edges.iter().find(|e| e.a >= n || e.b >= n || e.a == e.b) {
-        return Err(Error::Param(format!(
+        return Err(Error::Internal(format!(
             "edge {}–{} does not join two of the {n} maps",
             e.a, e.b
         )));

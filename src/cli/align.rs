@@ -254,9 +254,9 @@ fn run_pair(
         options.probe_length.unwrap_or(params.length)
     ));
     let t_locate = Instant::now();
-    let results = backend.localizer.locate_batch(&windows)?;
+    let candidates = backend.localizer.candidates(&windows)?;
     let localize_s = t_locate.elapsed().as_secs_f64();
-    let alignment = solve(&a, &b, &windows, &results, params, options);
+    let alignment = solve(&a, &b, &windows, &candidates, params, options);
     let merged = match (&args.merged_out, alignment.a_from_b()) {
         (Some(path), Some(t)) => {
             let (map, stats) = merge(&a, &b, &t);
@@ -303,15 +303,15 @@ fn run_pair(
             t.z,
             t.yaw.to_degrees(),
             alignment.confidence,
-            alignment.agreeing,
-            alignment.probes,
+            alignment.probes.agreeing,
+            alignment.probes.probes,
             localize_s,
             start.elapsed().as_secs_f64(),
             args.out.display()
         )),
         None => ui.info(format!(
             "no overlap ({}); wrote {}",
-            alignment.reason.as_deref().unwrap_or(""),
+            alignment.rejection.map(|r| r.to_string()).unwrap_or_default(),
             args.out.display()
         )),
     }
@@ -369,11 +369,14 @@ fn run_all_pairs(
             .iter()
             .position(|n| n == r || n.strip_suffix(".csv").is_some_and(|s| s == r))
             .ok_or_else(|| {
-                maght::Error::Param(format!(
-                    "--reference {r}: no such map in {} ({})",
-                    dir.display(),
-                    names.join(", ")
-                ))
+                maght::Error::param(
+                    "reference",
+                    format!(
+                        "{r}: no such map in {} ({})",
+                        dir.display(),
+                        names.join(", ")
+                    ),
+                )
             })?,
     };
     let maps: Vec<PreparedMap> = files
@@ -403,7 +406,7 @@ fn run_all_pairs(
         // All of the later maps' probes against map i in one batch.
         let batch: Vec<_> = map_probes[i + 1..].iter().flatten().cloned().collect();
         let t_locate = Instant::now();
-        let results = backend.localizer.locate_batch(&batch)?;
+        let candidates = backend.localizer.candidates(&batch)?;
         localize_s += t_locate.elapsed().as_secs_f64();
         let mut offset = 0;
         for j in i + 1..n {
@@ -412,7 +415,7 @@ fn run_all_pairs(
                 &maps[i],
                 &maps[j],
                 &map_probes[j],
-                &results[offset..offset + k],
+                &candidates[offset..offset + k],
                 params,
                 options,
             );
@@ -424,9 +427,15 @@ fn run_all_pairs(
                 match alignment.a_from_b() {
                     Some(_) => format!(
                         "overlap, confidence {:.2}, {} of {} probes agree",
-                        alignment.confidence, alignment.agreeing, alignment.probes
+                        alignment.confidence, alignment.probes.agreeing, alignment.probes.probes
                     ),
-                    None => format!("no overlap ({})", alignment.reason.as_deref().unwrap_or("")),
+                    None => format!(
+                        "no overlap ({})",
+                        alignment
+                            .rejection
+                            .map(|r| r.to_string())
+                            .unwrap_or_default()
+                    ),
                 }
             ));
             pairs.push((i, j, alignment));

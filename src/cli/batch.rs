@@ -91,7 +91,6 @@ pub fn run(args: BatchArgs, ui: &Ui) -> Result<std::process::ExitCode> {
         eval: EvalOptions::default(),
     };
     let summaries = run_batch(
-        &localizer,
         backend.localizer.as_ref(),
         &map,
         &args.map,

@@ -4,7 +4,8 @@
 use super::common::{ParamArgs, Ui, set_jobs, write_json};
 use anyhow::Result;
 use clap::Args;
-use maght::confidence::{ConfidenceModel, fit, reliability};
+use maght::confidence::ConfidenceModel;
+use maght::confidence::calibration::{Calibration, Goals, Group, GroupReport, ReliabilityBin};
 use maght::experiment::{Labelled, Trial, labelled_windows};
 use maght::plot::{Scale, Series, line_chart};
 use maght::sim::scene::{Mode, SceneKind};
@@ -63,63 +64,23 @@ pub struct CalibrateArgs {
     pub params: ParamArgs,
 }
 
-/// Windows of one (scene, mode) group.
-struct Group {
-    scene: SceneKind,
-    mode: Mode,
-    test: bool,
-    windows: usize,
-    inside: usize,
-    labelled: Vec<Labelled>,
+/// The labelled windows of one (scene, mode, fit or held out) group, with
+/// their trial for `windows.csv`.
+struct Labels {
+    group: Group,
+    windows: Vec<Labelled>,
 }
 
-/// Counts of a set of groups at one threshold.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-struct Rates {
-    threshold: f64,
-    windows: usize,
-    inside: usize,
-    found: usize,
-    correct: usize,
-    recall: f64,
-    precision: f64,
-    false_positive_rate: f64,
-}
-
-fn rates(groups: &[&Group], model: &ConfidenceModel, threshold: f64) -> Rates {
-    let (mut windows, mut inside, mut found, mut correct) = (0, 0, 0, 0);
-    for g in groups {
-        windows += g.windows;
-        inside += g.inside;
-        for l in &g.labelled {
-            if model.probability(&l.features) >= threshold {
-                found += 1;
-                correct += l.correct as usize;
-            }
-        }
-    }
-    let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
-    Rates {
-        threshold,
-        windows,
-        inside,
-        found,
-        correct,
-        recall: ratio(correct, inside),
-        precision: if found == 0 {
-            1.0
-        } else {
-            ratio(correct, found)
-        },
-        false_positive_rate: ratio(found - correct, windows),
-    }
+/// The name a mode is known by on the command line and in the reports.
+fn mode_name(mode: Mode) -> String {
+    format!("{mode:?}").to_lowercase()
 }
 
 /// Runs `maght calibrate`.
 pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
     set_jobs(args.jobs)?;
     let params = args.params.params()?;
-    let mut groups: Vec<Group> = Vec::new();
+    let mut groups: Vec<Labels> = Vec::new();
     for &scene in &args.scene {
         for &mode in &args.modes {
             for (&seed, test) in args
@@ -145,122 +106,65 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
                         labelled.len(),
                         labelled.iter().filter(|l| l.correct).count()
                     ));
-                    match groups
-                        .iter_mut()
-                        .find(|g| g.scene == scene && g.mode == mode && g.test == test)
-                    {
+                    let (name, kind) = (scene.name().to_string(), mode_name(mode));
+                    let pairs = labelled.iter().map(|l| (l.features, l.correct));
+                    match groups.iter_mut().find(|g| {
+                        g.group.scene == name && g.group.mode == kind && g.group.held_out == test
+                    }) {
                         Some(g) => {
-                            g.windows += windows;
-                            g.inside += inside;
-                            g.labelled.extend(labelled);
+                            g.group.windows += windows;
+                            g.group.inside += inside;
+                            g.group.labelled.extend(pairs);
+                            g.windows.extend(labelled);
                         }
-                        None => groups.push(Group {
-                            scene,
-                            mode,
-                            test,
-                            windows,
-                            inside,
-                            labelled,
+                        None => groups.push(Labels {
+                            group: Group {
+                                scene: name,
+                                mode: kind,
+                                unmapped: mode == Mode::Unmapped,
+                                held_out: test,
+                                windows,
+                                inside,
+                                labelled: pairs.collect(),
+                            },
+                            windows: labelled,
                         }),
                     }
                 }
             }
         }
     }
-    let train: Vec<(maght::confidence::Features, bool)> = groups
-        .iter()
-        .filter(|g| !g.test)
-        .flat_map(|g| g.labelled.iter().map(|l| (l.features, l.correct)))
-        .collect();
-    let model = fit(&train, args.ridge);
-    ui.info(format!("fitted on {} windows: {model:?}", train.len()));
-
-    // The operating point: the lowest threshold meeting both goals in every
-    // scene on the training seeds (not only pooled: a quiet scene must not
-    // hide a noisy one).
-    let thresholds: Vec<f64> = (0..=99).map(|i| i as f64 / 100.0).collect();
-    let fit_groups: Vec<&Group> = groups.iter().filter(|g| !g.test).collect();
-    let meets = |t: f64| {
-        fit_groups.iter().all(|g| {
-            let r = rates(&[g], &model, t);
-            if g.mode == Mode::Unmapped {
-                r.false_positive_rate <= args.max_unmapped_fp
-            } else {
-                r.precision >= args.min_precision
-            }
-        })
+    let all: Vec<Group> = groups.iter().map(|g| g.group.clone()).collect();
+    let goals = Goals {
+        max_unmapped_fp: args.max_unmapped_fp,
+        min_precision: args.min_precision,
     };
-    let threshold = thresholds
-        .iter()
-        .copied()
-        .find(|&t| meets(t))
-        .unwrap_or(0.99);
+    let calibration = Calibration::run(&all, &goals, args.ridge);
+    let (model, threshold) = (calibration.model, calibration.min_confidence);
+    ui.info(format!(
+        "fitted on {} windows: {model:?}",
+        all.iter()
+            .filter(|g| !g.held_out)
+            .map(|g| g.labelled.len())
+            .sum::<usize>()
+    ));
     ui.info(format!("operating point: min-confidence {threshold:.2}"));
 
-    #[derive(Serialize)]
-    struct GroupReport {
-        scene: &'static str,
-        mode: Mode,
-        held_out: bool,
-        without_rejection: Rates,
-        with_rejection: Rates,
-    }
-    let mut table = Vec::new();
-    for g in &groups {
-        table.push(GroupReport {
-            scene: g.scene.name(),
-            mode: g.mode,
-            held_out: g.test,
-            without_rejection: rates(&[g], &model, 0.0),
-            with_rejection: rates(&[g], &model, threshold),
-        });
-    }
-    let test_pred: Vec<(f64, bool)> = groups
-        .iter()
-        .filter(|g| g.test)
-        .flat_map(|g| {
-            g.labelled
-                .iter()
-                .map(|l| (model.probability(&l.features), l.correct))
-        })
-        .collect();
-    let bins = reliability(&test_pred, 10);
-
-    // Precision-recall curves over the threshold, per scene (mapped modes,
-    // held-out seeds).
-    let mut pr_series = Vec::new();
-    let mut pr_rows = Vec::new();
-    for &scene in &args.scene {
-        let gs: Vec<&Group> = groups
-            .iter()
-            .filter(|g| g.test && g.scene == scene && g.mode != Mode::Unmapped)
-            .collect();
-        let points: Vec<Rates> = thresholds
-            .iter()
-            .step_by(5)
-            .map(|&t| rates(&gs, &model, t))
-            .collect();
-        pr_series.push(Series {
-            name: scene.name().into(),
-            points: points.iter().map(|r| (r.recall, r.precision)).collect(),
-        });
-        pr_rows.push((scene.name(), points));
-    }
     std::fs::create_dir_all(&args.out)?;
     let csv_path = args.out.join("windows.csv");
     maght::io::write_atomic(&csv_path, |w| {
         let io = |e| maght::Error::io(&csv_path, e);
         writeln!(w, "scene,mode,seed,held_out,length,correct,inside,probability,inlier_fraction,residual_rms,coverage,cluster_per_sample,runner_up_ratio,log_votes_per_sample,agreement,variation").map_err(io)?;
         for g in &groups {
-            for l in &g.labelled {
+            for l in &g.windows {
                 let f = &l.features;
                 writeln!(
                     w,
-                    "{},{:?},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
-                    g.scene.name(),
-                    g.mode,
+                    "{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+                    g.group.scene,
+                    g.group.mode,
                     l.trial.seed,
-                    g.test,
+                    g.group.held_out,
                     l.length,
                     l.correct,
                     l.inside,
@@ -279,6 +183,14 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
         }
         Ok(())
     })?;
+    let pr_series: Vec<Series> = calibration
+        .precision_recall
+        .iter()
+        .map(|(scene, points)| Series {
+            name: scene.clone(),
+            points: points.iter().map(|r| (r.recall, r.precision)).collect(),
+        })
+        .collect();
     line_chart(
         &args.out.join("precision_recall.png"),
         "Precision-recall over --min-confidence (held-out seeds)",
@@ -296,7 +208,11 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
         &[
             Series {
                 name: "maght".into(),
-                points: bins.iter().map(|b| (b.predicted, b.observed)).collect(),
+                points: calibration
+                    .reliability
+                    .iter()
+                    .map(|b| (b.predicted, b.observed))
+                    .collect(),
             },
             Series {
                 name: "ideal".into(),
@@ -327,7 +243,7 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
         model: ConfidenceModel,
         min_confidence: f64,
         groups: &'a [GroupReport],
-        reliability: &'a [maght::confidence::ReliabilityBin],
+        reliability: &'a [ReliabilityBin],
     }
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     write_json(
@@ -336,47 +252,11 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
             command: command.clone(),
             model,
             min_confidence: threshold,
-            groups: &table,
-            reliability: &bins,
+            groups: &calibration.groups,
+            reliability: &calibration.reliability,
         },
     )?;
-
-    let mut md =
-        format!("<!-- {command} -->\n\nOperating point: `--min-confidence {threshold:.2}`.\n\n");
-    md.push_str("| scene | mode | seeds | windows | inside | recall before → after | precision before → after | FP rate before → after |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n");
-    for r in &table {
-        let (a, b) = (&r.without_rejection, &r.with_rejection);
-        md.push_str(&format!(
-            "| {} | {:?} | {} | {} | {} | {:.3} → {:.3} | {:.3} → {:.3} | {:.4} → {:.4} |\n",
-            r.scene,
-            r.mode,
-            if r.held_out { "held out" } else { "fit" },
-            a.windows,
-            a.inside,
-            a.recall,
-            b.recall,
-            a.precision,
-            b.precision,
-            a.false_positive_rate,
-            b.false_positive_rate
-        ));
-    }
-    md.push_str("\nReliability (held-out seeds):\n\n| predicted | windows | mean predicted | observed |\n| --- | --- | --- | --- |\n");
-    for b in &bins {
-        md.push_str(&format!(
-            "| {:.1}–{:.1} | {} | {:.3} | {:.3} |\n",
-            b.lo, b.hi, b.count, b.predicted, b.observed
-        ));
-    }
-    md.push_str("\nPrecision–recall over the threshold (held-out seeds, mapped modes):\n\n| scene | threshold | recall | precision |\n| --- | --- | --- | --- |\n");
-    for (scene, points) in &pr_rows {
-        for r in points.iter().step_by(2) {
-            md.push_str(&format!(
-                "| {scene} | {:.2} | {:.3} | {:.3} |\n",
-                r.threshold, r.recall, r.precision
-            ));
-        }
-    }
+    let md = calibration.markdown(&command);
     maght::io::write_atomic(&args.out.join("calibration.md"), |w| {
         w.write_all(md.as_bytes())
             .map_err(|e| maght::Error::io(args.out.join("calibration.md"), e))

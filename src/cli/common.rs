@@ -126,6 +126,18 @@ pub struct PfArgs {
     pub pf_height: Option<f64>,
 }
 
+/// The particle filter's parameter names and their flags.
+const PF_FLAGS: &[(&str, &str)] = &[
+    ("sigma", "pf-sigma"),
+    ("floor", "pf-floor"),
+    ("update_step", "pf-step"),
+    ("pos_noise", "pf-pos-noise"),
+    ("yaw_noise", "pf-yaw-noise"),
+    ("height", "pf-height"),
+    ("resample_ess", "pf-ess"),
+    ("converge_std", "pf-converge-std"),
+];
+
 impl PfArgs {
     /// The validated filter parameters.
     pub fn params(&self) -> Result<PfParams> {
@@ -141,7 +153,7 @@ impl PfArgs {
             height: self.pf_height,
             ..PfParams::default()
         };
-        p.validate()?;
+        p.validate().map_err(|e| flags(e, PF_FLAGS))?;
         Ok(p)
     }
 }
@@ -218,14 +230,14 @@ pub fn set_jobs(jobs: usize) -> Result<()> {
     Ok(())
 }
 
-/// The localizer backend for `kind` (see [`maght::gpu::open_backend`]),
-/// with its notice printed.
+/// The localizer backend for `kind` (see [`maght::backend::open`]), with
+/// its notice printed.
 pub fn open_backend<'a>(
     kind: maght::Backend,
     localizer: &'a maght::Localizer,
     ui: &Ui,
-) -> Result<maght::gpu::OpenedBackend<'a>> {
-    let backend = maght::gpu::open_backend(kind, localizer)?;
+) -> Result<maght::backend::OpenedBackend<'a>> {
+    let backend = maght::backend::open(kind, localizer)?;
     if let Some(notice) = &backend.notice {
         ui.info(notice);
     }
@@ -234,11 +246,56 @@ pub fn open_backend<'a>(
 
 /// Writes a JSON value to a file, atomically.
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
-    let text = serde_json::to_string_pretty(value)?;
-    maght::io::write_atomic(path, |w| {
-        w.write_all(text.as_bytes())
-            .and_then(|_| w.write_all(b"\n"))
-            .map_err(|e| maght::Error::io(path, e))
-    })?;
-    Ok(())
+    Ok(maght::io::write_json(path, value)?)
+}
+
+/// Renames the parameter of an [`maght::Error::Param`] to its flag where
+/// the flag is not the parameter's name (`table`: parameter, flag);
+/// [`describe`] turns the other names into flags by the usual rule.
+pub fn flags(e: maght::Error, table: &[(&str, &str)]) -> maght::Error {
+    match e {
+        maght::Error::Param { field, reason } => {
+            let flag = table
+                .iter()
+                .find(|(name, _)| *name == field)
+                .map_or(field, |(_, flag)| format!("--{flag}"));
+            maght::Error::Param {
+                field: flag,
+                reason,
+            }
+        }
+        other => other,
+    }
+}
+
+/// The flag of a library parameter name: `--` and the name with `_` and `.`
+/// turned into `-` (`yaw_scale` → `--yaw-scale`); names already given as a
+/// flag by [`flags`] are kept.
+fn flag_of(field: &str) -> String {
+    if field.starts_with("--") {
+        field.to_string()
+    } else {
+        format!("--{}", field.replace(['_', '.'], "-"))
+    }
+}
+
+/// The message of an error and of what caused it, as `maght` prints it:
+/// like anyhow's `{:#}`, with the library's parameter names shown as flags,
+/// and without repeating a cause that the message before it already ends
+/// with (`file: Is a directory (os error 21)`, not twice).
+pub fn describe(e: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let text = match cause.downcast_ref::<maght::Error>() {
+            Some(maght::Error::Param { field, reason }) => {
+                format!("invalid parameter: {} {reason}", flag_of(field))
+            }
+            _ => cause.to_string(),
+        };
+        if parts.last().is_some_and(|prev| prev.ends_with(&text)) {
+            continue;
+        }
+        parts.push(text);
+    }
+    parts.join(": ")
 }

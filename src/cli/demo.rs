@@ -80,19 +80,9 @@ pub fn run(args: DemoArgs, ui: &Ui) -> Result<()> {
         params.lambda,
         Path::new("simulated query"),
     )?;
-    let n = recording.require_windows(&params)?;
-    let windows: Vec<_> = (0..n)
-        .map(|k| localizer.prepare(&recording.window(k, &params)))
-        .collect();
+    let n = recording.require_windows(&params.windows())?;
     let t = Instant::now();
-    let mut found = backend.localizer.locate_batch(&windows)?;
-    maght::confidence::decide(
-        &mut found,
-        &[],
-        &[],
-        &params.confidence_model,
-        params.min_confidence,
-    );
+    let found = backend.localizer.locate_recording(&recording)?;
     let batch_s = t.elapsed().as_secs_f64();
     results::write_results(&args.out.join("results.csv"), &found)?;
     tum::write_tum(

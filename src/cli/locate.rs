@@ -67,7 +67,7 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     let mag = mag_csv::read_mag(&args.mag)?;
     let body_from_mag = args.body_from_mag.unwrap_or_else(UnitQuaternion::identity);
     let recording = Recording::new(&odometry, &mag, &body_from_mag, params.lambda, &args.mag)?;
-    let n = recording.require_windows(&params)?;
+    let n = recording.require_windows(&params.windows())?;
     if args.method == Method::Pf {
         return run_pf(&args, ui, &map, &odometry, &recording, &params, start);
     }
@@ -82,26 +82,21 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
         recording.path_length(),
         backend.localizer.describe()
     ));
-    let windows: Vec<_> = (0..n)
-        .map(|k| localizer.prepare(&recording.window(k, &params)))
-        .collect();
     let t_locate = Instant::now();
     let bar = ui.progress(n as u64, "locate");
     let mut out = Vec::with_capacity(n);
     // Chunks keep the progress bar moving; the GPU backend chunks further
     // by its device limits.
-    for chunk in windows.chunks(8192) {
-        out.extend(backend.localizer.locate_batch(chunk)?);
-        bar.inc(chunk.len() as u64);
-    }
+    backend.localizer.locate_recording_chunked(
+        &recording,
+        maght::localizer::CHUNK_WINDOWS,
+        &mut |decided| {
+            bar.inc(decided.len() as u64);
+            out.extend(decided);
+            Ok(())
+        },
+    )?;
     bar.finish_and_clear();
-    maght::confidence::decide(
-        &mut out,
-        &[],
-        &[],
-        &params.confidence_model,
-        params.min_confidence,
-    );
     let locate_s = t_locate.elapsed().as_secs_f64();
     results::write_results(&args.out, &out)?;
     if let Some(path) = &args.tum_out {
@@ -130,7 +125,7 @@ fn run_pf(
     start: Instant,
 ) -> Result<()> {
     let pf_params = args.pf.params()?;
-    let n = recording.window_count(params);
+    let n = recording.window_count(&params.windows());
     let filter = ParticleFilter::new(map, params, pf_params)?;
     ui.info(format!(
         "map: {} nodes ({:.0} m² at walking height {:.2} m); recording: {} samples, {:.1} m of \

@@ -160,7 +160,9 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
         lambda: args.lambda,
         max_std: args.max_std,
     };
-    params.validate()?;
+    params
+        .validate()
+        .map_err(|e| super::common::flags(e, &[("core", "domain")]))?;
     let poses = tum::read_tum(&args.poses)?;
     let mag = mag_csv::read_mag(&args.mag)?;
     let body_from_mag = args.body_from_mag.unwrap_or_else(UnitQuaternion::identity);
@@ -220,11 +222,13 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
     bar.0.finish_and_clear();
     let build_s = t_build.elapsed().as_secs_f64();
     if built.map.is_empty() {
-        anyhow::bail!(Error::Param(format!(
-            "no lattice node has a posterior std below --max-std {} µT ({} nodes predicted); \
-             raise --max-std",
-            params.max_std, built.predicted
-        )));
+        anyhow::bail!(Error::param(
+            "max_std",
+            format!(
+                "{} µT keeps no lattice node ({} nodes predicted); raise it",
+                params.max_std, built.predicted
+            ),
+        ));
     }
     map_csv::write_map(&args.out, &built.map)?;
     ui.info(format!(

@@ -60,7 +60,8 @@ enum Command {
 }
 
 /// Runs the command line and maps errors to exit codes: 2 for bad input
-/// (including usage errors, as clap does), 1 for anything else.
+/// (including usage errors, as clap does), 1 for anything else (a GPU that
+/// fails, an internal error).
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let ui = common::Ui { quiet: cli.quiet };
@@ -79,7 +80,9 @@ pub fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", common::describe(&e));
+            // Bad input (files, flags) is 2; the machine's or the library's
+            // own failures are 1.
             let input = e
                 .chain()
                 .find_map(|c| c.downcast_ref::<maght::Error>())

@@ -121,6 +121,21 @@ pub fn run(args: SimulateArgs, ui: &Ui) -> Result<()> {
         mapping: !args.no_mapping,
         ..SimOptions::new(args.scene, args.seed)
     };
+    // The simulator's option names, where the flags differ.
+    const FLAGS: &[(&str, &str)] = &[
+        ("map_noise_smooth", "map-noise"),
+        ("map_noise_white", "map-white-noise"),
+        ("sensor.noise", "sensor-noise"),
+        ("sensor.bias", "sensor-bias"),
+        ("sensor.soft_iron", "soft-iron"),
+        ("drift.scale_error", "scale-error"),
+        ("drift.yaw_rate_deg_per_min", "yaw-drift"),
+        ("drift.yaw_random_walk_deg", "yaw-random-walk"),
+        ("drift.position_noise", "position-noise"),
+    ];
+    options
+        .validate()
+        .map_err(|e| super::common::flags(e, FLAGS))?;
     let start = Instant::now();
     let sim = simulate(&options)?;
     let sim_s = start.elapsed().as_secs_f64();

@@ -31,19 +31,12 @@ impl Stats {
         let mean = values.iter().sum::<f64>() / n;
         let rmse = (values.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
         let std = (values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n).sqrt();
-        let mut sorted = values.to_vec();
-        sorted.sort_by(f64::total_cmp);
-        let mid = sorted.len() / 2;
-        let median = if sorted.len() % 2 == 1 {
-            sorted[mid]
-        } else {
-            0.5 * (sorted[mid - 1] + sorted[mid])
-        };
+        let sorted = crate::stats::sorted(values);
         Stats {
             count: values.len(),
             rmse,
             mean,
-            median,
+            median: crate::stats::median_of_sorted(&sorted).unwrap_or(0.0),
             std,
             min: sorted[0],
             max: sorted[sorted.len() - 1],

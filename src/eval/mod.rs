@@ -27,7 +27,8 @@ use serde::Serialize;
 pub use metrics::Stats;
 
 /// Where along the window the translation error is measured.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum ErrorAt {
     /// At the odometry centroid of the window (MagHT's re-centred frame).

@@ -10,7 +10,7 @@ use crate::cluster::dbscan;
 use crate::error::{Error, Result};
 use crate::estimate::estimate;
 use crate::layout::{Sample, Vote};
-use crate::localizer::{BatchLocalizer, Localizer, PreparedWindow, WindowResult};
+use crate::localizer::{BatchLocalizer, Candidate, Localizer, PreparedWindow};
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, mpsc};
@@ -196,11 +196,6 @@ impl<'a> GpuLocalizer<'a> {
         &self.gpu
     }
 
-    /// The CPU localizer this backend mirrors.
-    pub fn localizer(&self) -> &Localizer {
-        self.localizer
-    }
-
     /// Why this backend sends every window to the CPU path, if it does (a
     /// map node that breaks the shaders' assumptions).
     pub fn cpu_only_reason(&self) -> Option<&str> {
@@ -246,12 +241,12 @@ impl<'a> GpuLocalizer<'a> {
         }
     }
 
-    /// Localizes the windows like [`Localizer::locate_batch`] and says where
-    /// the time went. Results are in window order.
-    pub fn locate_batch_timed(
+    /// The candidates of the windows, like [`Localizer::candidate_batch`],
+    /// and where the time went. Candidates are in window order.
+    pub fn candidates_timed(
         &self,
         windows: &[PreparedWindow],
-    ) -> Result<(Vec<WindowResult>, StageTimes)> {
+    ) -> Result<(Vec<Candidate>, StageTimes)> {
         let t_total = Instant::now();
         let mut times = StageTimes {
             adapter: self.gpu.describe(),
@@ -281,19 +276,19 @@ impl<'a> GpuLocalizer<'a> {
         let vote_grid = VoteGrid::new(dp.eps, dp.yaw_scale, dp.min_pts, bound);
         let gpu_vote_grid = self.gpu.upload_vote_grid(&vote_grid);
 
-        let mut results: Vec<Option<WindowResult>> = vec![None; windows.len()];
+        let mut results: Vec<Option<Candidate>> = vec![None; windows.len()];
         let mut pool = self
             .pool
             .lock()
             .map_err(|_| Error::Gpu("the buffer pool's lock is poisoned".into()))?;
-        let refined = std::thread::scope(|scope| -> Result<Vec<(usize, WindowResult)>> {
+        let refined = std::thread::scope(|scope| -> Result<Vec<(usize, Candidate)>> {
             let (tx, rx) = mpsc::sync_channel::<Job>(2);
             let refiner = scope.spawn(move || {
                 let mut out = Vec::new();
                 let mut busy = 0.0;
                 for job in rx {
                     let t = Instant::now();
-                    let done: Vec<(usize, WindowResult)> = job
+                    let done: Vec<(usize, Candidate)> = job
                         .windows
                         .par_iter()
                         .map(|(i, votes, range)| {
@@ -302,7 +297,8 @@ impl<'a> GpuLocalizer<'a> {
                             let est = estimate(cand, &clustering);
                             (
                                 *i,
-                                self.localizer.finish(&windows[*i], *votes as usize, est),
+                                self.localizer
+                                    .candidate_from(&windows[*i], *votes as usize, est),
                             )
                         })
                         .collect();
@@ -352,12 +348,12 @@ impl<'a> GpuLocalizer<'a> {
 
         let t = Instant::now();
         cpu_path.sort_unstable();
-        let cpu_results: Vec<(usize, WindowResult)> = cpu_path
+        let cpu_results: Vec<(usize, Candidate)> = cpu_path
             .par_iter()
             .flat_map_iter(|&i| {
                 let r = self
                     .localizer
-                    .locate_batch(std::slice::from_ref(&windows[i]));
+                    .candidate_batch(std::slice::from_ref(&windows[i]));
                 r.into_iter().map(move |r| (i, r))
             })
             .collect();
@@ -672,8 +668,12 @@ fn caps(gpu: &Gpu, options: &GpuOptions, n_grid: usize) -> Caps {
 }
 
 impl BatchLocalizer for GpuLocalizer<'_> {
-    fn locate_batch(&self, windows: &[PreparedWindow]) -> Result<Vec<WindowResult>> {
-        self.locate_batch_timed(windows).map(|(r, _)| r)
+    fn localizer(&self) -> &Localizer {
+        self.localizer
+    }
+
+    fn candidates(&self, windows: &[PreparedWindow]) -> Result<Vec<Candidate>> {
+        self.candidates_timed(windows).map(|(r, _)| r)
     }
 
     fn describe(&self) -> String {

@@ -1,6 +1,6 @@
 //! The GPU batch backend: MagHT for many windows at once with wgpu compute
-//! shaders, with results equal to the CPU reference path
-//! ([`Localizer::locate_batch`]).
+//! shaders, with candidates equal to the CPU reference path's
+//! ([`Localizer::candidate_batch`](crate::Localizer::candidate_batch)).
 //!
 //! # Stages
 //!
@@ -22,8 +22,8 @@
 //!    The filter is exact (proof in [`grid_count`]).
 //! 6. `compact` (in [`grid_count`]): the kept votes, in order, read back.
 //! 7. On the CPU: [`cluster::dbscan`](crate::cluster::dbscan) on the kept
-//!    votes, [`estimate`](crate::estimate::estimate) and
-//!    [`Localizer::finish`], exactly as the CPU path does with all votes.
+//!    votes, [`estimate`](crate::estimate::estimate) and the refinement,
+//!    exactly as the CPU path does with all votes.
 //!
 //! Products in the shaders go through `opaque` (`shaders/layout.wgsl`) so
 //! that no compiler fuses them into FMAs: on IEEE 754 hardware the matches,
@@ -51,125 +51,38 @@
 //! # Example
 //!
 //! ```no_run
-//! use maght::gpu::{GpuLocalizer, open_backend};
-//! use maght::localizer::BatchLocalizer;
-//! use maght::{Backend, Localizer, Params};
-//! # fn run(map: &maght::MagneticMap, windows: &[maght::PreparedWindow]) -> maght::Result<()> {
+//! use maght::gpu::GpuLocalizer;
+//! use maght::{BatchLocalizer, Localizer, Params};
+//! # fn run(map: &maght::MagneticMap, recording: &maght::Recording, windows: &[maght::PreparedWindow]) -> maght::Result<()> {
 //! let localizer = Localizer::new(map, &Params::default())?;
-//! // Whatever backend the user asked for:
-//! let opened = open_backend(Backend::Auto, &localizer)?;
-//! if let Some(notice) = &opened.notice {
-//!     eprintln!("{notice}");
-//! }
-//! let results = opened.localizer.locate_batch(windows)?;
-//! // Or the GPU with stage timings:
 //! let gpu = GpuLocalizer::new(&localizer)?;
-//! let (results, times) = gpu.locate_batch_timed(windows)?;
+//! // Decided results, as on the CPU:
+//! let results = gpu.locate_recording(recording)?;
+//! // Or the candidates of prepared windows with stage timings:
+//! let (candidates, times) = gpu.candidates_timed(windows)?;
 //! println!("{}", serde_json::to_string(&times).unwrap_or_default());
 //! # Ok(()) }
 //! ```
 
 mod batch;
+#[doc(hidden)]
 pub mod context;
+#[doc(hidden)]
 pub mod feature_grid;
+#[doc(hidden)]
 pub mod grid_count;
+#[doc(hidden)]
 pub mod layout;
+#[doc(hidden)]
 pub mod prefix_sum;
+#[doc(hidden)]
 pub mod range_match;
+#[doc(hidden)]
 pub mod shaders;
+#[doc(hidden)]
 pub mod stages;
+#[doc(hidden)]
 pub mod vote;
 
 pub use batch::{GpuLocalizer, GpuOptions, StageTimes};
 pub use context::{Gpu, describe_adapter, find_adapter};
-
-use crate::error::Result;
-use crate::localizer::{Backend, BatchLocalizer, Localizer, PreparedWindow, WindowResult};
-
-/// The CPU reference path behind the [`BatchLocalizer`] trait object that
-/// [`open_backend`] returns.
-pub struct CpuBackend<'a>(pub &'a Localizer);
-
-impl BatchLocalizer for CpuBackend<'_> {
-    fn locate_batch(&self, windows: &[PreparedWindow]) -> Result<Vec<WindowResult>> {
-        Ok(self.0.locate_batch(windows))
-    }
-
-    fn describe(&self) -> String {
-        BatchLocalizer::describe(self.0)
-    }
-}
-
-/// A backend opened by [`open_backend`].
-pub struct OpenedBackend<'a> {
-    /// The backend.
-    pub localizer: Box<dyn BatchLocalizer + 'a>,
-    /// What the user should be told on stderr: which adapter `auto` picked
-    /// or why it fell back to the CPU, or that a `gpu` adapter is a slow
-    /// software one.
-    pub notice: Option<String>,
-}
-
-/// Opens the backend a command asked for (`--backend cpu|gpu|auto`):
-///
-/// - `Cpu`: the CPU reference path;
-/// - `Gpu`: the GPU backend on the adapter of [`find_adapter`], any kind;
-///   [`Error::Gpu`](crate::Error::Gpu) when there is none or it fails;
-/// - `Auto`: the GPU backend when a hardware adapter exists and works,
-///   otherwise the CPU path. A software adapter (llvmpipe, lavapipe, WARP)
-///   is not used by `Auto`: it gives the same results, but more slowly than
-///   the CPU path.
-///
-/// The notice says what was chosen and why; the commands print it.
-pub fn open_backend(backend: Backend, localizer: &Localizer) -> Result<OpenedBackend<'_>> {
-    let cpu = |notice: Option<String>| OpenedBackend {
-        localizer: Box::new(CpuBackend(localizer)),
-        notice,
-    };
-    match backend {
-        Backend::Cpu => Ok(cpu(None)),
-        Backend::Gpu => {
-            let gpu = GpuLocalizer::new(localizer)?;
-            let notice = gpu.gpu().is_cpu().then(|| {
-                format!(
-                    "warning: the GPU adapter {} is a software (CPU) one: results are the same, \
-                     but slower than --backend cpu",
-                    gpu.gpu().describe()
-                )
-            });
-            Ok(OpenedBackend {
-                localizer: Box::new(gpu),
-                notice,
-            })
-        }
-        Backend::Auto => {
-            let adapter = match find_adapter() {
-                Ok(a) => a,
-                Err(e) => return Ok(cpu(Some(format!("{e}; using the CPU backend")))),
-            };
-            let info = adapter.get_info();
-            if info.device_type == wgpu::DeviceType::Cpu {
-                return Ok(cpu(Some(format!(
-                    "only a software GPU adapter was found ({}); using the CPU backend \
-                     (--backend gpu would use it)",
-                    describe_adapter(&info)
-                ))));
-            }
-            match Gpu::from_adapter(&adapter).and_then(|g| {
-                GpuLocalizer::with_gpu(localizer, std::sync::Arc::new(g), GpuOptions::default())
-            }) {
-                Ok(gpu) => {
-                    let notice = format!("using the GPU backend on {}", gpu.gpu().describe());
-                    Ok(OpenedBackend {
-                        localizer: Box::new(gpu),
-                        notice: Some(notice),
-                    })
-                }
-                Err(e) => Ok(cpu(Some(format!(
-                    "the GPU {} cannot be used ({e}); using the CPU backend",
-                    describe_adapter(&info)
-                )))),
-            }
-        }
-    }
-}

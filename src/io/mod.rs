@@ -1,10 +1,13 @@
-//! File formats of the contract (`shared/spec/formats.md`): the map CSV, TUM
-//! trajectories, the magnetometer CSV and the results CSV.
+//! File formats of the contract (`docs/formats.md`): the map CSV, TUM
+//! trajectories, the magnetometer CSV and the results CSV; whole datasets
+//! ([`dataset`]); atomic writes of every output ([`write_atomic`],
+//! [`write_json`]).
 //!
 //! Tokenising is done by the `csv` crate; this module adds what the crate
 //! does not know: the exact headers, finite numbers, monotonic timestamps and
 //! error messages that name the file, the line and the field.
 
+pub mod dataset;
 pub mod mag_csv;
 pub mod map_csv;
 pub mod results;
@@ -251,4 +254,17 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()
 /// Maps a `std::io::Error` during writing to an [`Error::Io`] on `path`.
 pub(crate) fn write_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |e| Error::io(path, e)
+}
+
+/// Writes `value` as pretty-printed JSON followed by a newline, atomically.
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| Error::Json {
+        what: path.display().to_string(),
+        source: e,
+    })?;
+    write_atomic(path, |w| {
+        w.write_all(text.as_bytes())
+            .and_then(|_| w.write_all(b"\n"))
+            .map_err(write_err(path))
+    })
 }

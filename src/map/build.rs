@@ -54,6 +54,7 @@ use super::gp::{Basis, Domain, Hyper, NormalEquations, Posterior};
 use super::{MagneticMap, bco_index, bco_lattice};
 use crate::error::{Error, Result};
 use crate::recording::PlacedSample;
+use crate::validate::{non_negative, positive};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -126,58 +127,54 @@ impl BuildParams {
     pub fn validate(&self) -> Result<()> {
         self.hyper.validate()?;
         if self.basis == 0 || self.basis > MAX_BASIS {
-            return Err(Error::Param(format!(
-                "--basis must be between 1 and {MAX_BASIS}, got {}",
-                self.basis
-            )));
+            return Err(Error::param(
+                "basis",
+                format!("must be between 1 and {MAX_BASIS}, got {}", self.basis),
+            ));
         }
         for d in 0..3 {
             let (c, o) = (self.core[d], self.overlap[d]);
             if !(c.is_finite() && c > 0.0) {
-                return Err(Error::Param(format!(
-                    "--domain sizes must be positive, got {:?}",
-                    self.core.as_slice()
-                )));
+                return Err(Error::param(
+                    "core",
+                    format!("sizes must be positive, got {:?}", self.core.as_slice()),
+                ));
             }
             // Beyond the core size a tile's own ramps would overlap and the
             // weights would no longer be a partition of unity.
             if !(o.is_finite() && o >= 0.0 && o <= c) {
-                return Err(Error::Param(format!(
-                    "--overlap must be between 0 and the domain size on each axis, got {:?} for domain {:?}",
-                    self.overlap.as_slice(),
-                    self.core.as_slice()
-                )));
+                return Err(Error::param(
+                    "overlap",
+                    format!(
+                        "must be between 0 and the domain size on each axis, got {:?} for domain {:?}",
+                        self.overlap.as_slice(),
+                        self.core.as_slice()
+                    ),
+                ));
             }
         }
-        let margin = self.margin();
-        if !(margin.is_finite() && margin >= 0.0) {
-            return Err(Error::Param(format!(
-                "--margin must be non-negative, got {margin}"
-            )));
-        }
-        if !(self.lambda.is_finite() && self.lambda > 0.0) {
-            return Err(Error::Param(format!(
-                "--lambda must be a positive number, got {}",
-                self.lambda
-            )));
-        }
+        non_negative("margin", self.margin())?;
+        positive("lambda", self.lambda)?;
         // Each tile predicts the nodes of its blend box; refuse a step that
         // would ask for an absurd number of them rather than run out of memory.
         let blend = self.core + self.overlap;
         let per_tile = blend.product() / self.lambda.powi(3);
         if per_tile > MAX_NODES_PER_TILE {
-            return Err(Error::Param(format!(
-                "--lambda {} is too fine for --domain {:?}: about {per_tile:.0} lattice nodes per tile \
-                 (at most {MAX_NODES_PER_TILE:.0})",
-                self.lambda,
-                self.core.as_slice()
-            )));
+            return Err(Error::param(
+                "lambda",
+                format!(
+                    "{} is too fine for the domain {:?}: about {per_tile:.0} lattice nodes per tile \
+                     (at most {MAX_NODES_PER_TILE:.0})",
+                    self.lambda,
+                    self.core.as_slice()
+                ),
+            ));
         }
         if self.max_std.is_nan() || self.max_std <= 0.0 {
-            return Err(Error::Param(format!(
-                "--max-std must be positive, got {}",
-                self.max_std
-            )));
+            return Err(Error::param(
+                "max_std",
+                format!("must be positive, got {}", self.max_std),
+            ));
         }
         Ok(())
     }
@@ -284,10 +281,10 @@ impl Tiling {
     /// sample order.
     pub fn assign(&self, samples: &[PlacedSample]) -> Result<BTreeMap<TileKey, Vec<u32>>> {
         if samples.len() > u32::MAX as usize {
-            return Err(Error::Param(format!(
-                "too many samples ({}) for one map build",
-                samples.len()
-            )));
+            return Err(Error::param(
+                "samples",
+                format!("are too many ({}) for one map build", samples.len()),
+            ));
         }
         let mut tiles: BTreeMap<TileKey, Vec<u32>> = BTreeMap::new();
         for (i, s) in samples.iter().enumerate() {

@@ -97,8 +97,9 @@ pub fn fit_hyper(
 ) -> Result<FitReport> {
     params.validate()?;
     if options.max_samples == 0 || options.max_tiles == 0 {
-        return Err(Error::Param(
-            "the fit needs at least one sample and one tile".into(),
+        return Err(Error::param(
+            "max_samples",
+            "and max_tiles must be at least 1 for a fit",
         ));
     }
     let tiling = Tiling::new(params);
@@ -108,7 +109,7 @@ pub fn fit_hyper(
     tiles.truncate(options.max_tiles);
     let total: usize = tiles.iter().map(|(_, idx)| idx.len()).sum();
     if total == 0 {
-        return Err(Error::Param(
+        return Err(Error::Internal(
             "no samples to fit the hyperparameters to".into(),
         ));
     }
@@ -168,8 +169,9 @@ pub fn fit_hyper(
             .sum()
     };
     if !f.is_finite() {
-        return Err(Error::Param(
-            "the hyperparameter fit found no valid point near the starting values".into(),
+        return Err(Error::param(
+            "hyperparameters",
+            "(the fit's starting values) have no valid point near them",
         ));
     }
     Ok(FitReport {

@@ -78,16 +78,12 @@ impl Hyper {
     /// Checks that every hyperparameter is finite and positive.
     pub fn validate(&self) -> Result<()> {
         for (name, v) in [
-            ("sigma2-lin", self.sigma2_lin),
-            ("sigma2-se", self.sigma2_se),
+            ("sigma2_lin", self.sigma2_lin),
+            ("sigma2_se", self.sigma2_se),
             ("l2", self.l2),
-            ("sigma2-noise", self.sigma2_noise),
+            ("sigma2_noise", self.sigma2_noise),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Error::Param(format!(
-                    "--{name} must be a positive finite number, got {v}"
-                )));
-            }
+            crate::validate::positive(name, v)?;
         }
         Ok(())
     }
@@ -160,14 +156,15 @@ impl Basis {
     /// Ties (degenerate eigenvalues, e.g. on a square box) are broken by the
     /// index triple, so the choice is deterministic.
     pub fn new(domain: Domain, m: usize) -> Result<Basis> {
-        if m == 0 {
-            return Err(Error::Param("--basis must be at least 1".into()));
-        }
+        crate::validate::at_least("basis", m, 1)?;
         if !(0..3).all(|d| domain.half[d].is_finite() && domain.half[d] > 0.0) {
-            return Err(Error::Param(format!(
-                "GP domain half-extents must be positive, got {:?}",
-                domain.half.as_slice()
-            )));
+            return Err(Error::param(
+                "domain",
+                format!(
+                    "half-extents must be positive, got {:?}",
+                    domain.half.as_slice()
+                ),
+            ));
         }
         // Frequency step per index on each axis: ω_d = π n / (2 L_d).
         let k: [f64; 3] = std::array::from_fn(|d| PI / (2.0 * domain.half[d]));
@@ -450,9 +447,10 @@ impl Gram {
             a[(j, j)] += hyper.sigma2_noise;
         }
         let chol = Cholesky::new(a).ok_or_else(|| {
-            Error::Param(format!(
-                "the GP normal equations are not positive definite (hyperparameters {hyper:?})"
-            ))
+            Error::param(
+                "hyperparameters",
+                format!("make the GP normal equations not positive definite ({hyper:?})"),
+            )
         })?;
         let rhs = self.rhs.component_mul(&sqrt_prior);
         let weights = chol.solve(&rhs);

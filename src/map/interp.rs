@@ -250,7 +250,7 @@ impl FieldInterpolator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fixtures::{dipole_field, lattice_map};
+    use crate::sim::room::{dipole_field, lattice_map};
 
     #[test]
     fn basis_fields_are_curl_and_divergence_free() {

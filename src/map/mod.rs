@@ -13,7 +13,6 @@ pub mod fit;
 pub mod gp;
 mod grid;
 pub mod interp;
-pub mod survey;
 
 use nalgebra::Vector3;
 

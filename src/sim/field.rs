@@ -42,6 +42,36 @@ pub const NEAR_FIELD_CLAMP: f64 = 0.05;
 /// exactly, farther ones through the far-field expansion.
 pub const DEFAULT_NEAR_RADIUS: f64 = 7.0;
 
+/// A static magnetic field that can be evaluated anywhere (µT): what a
+/// simulated magnetometer records ([`crate::sim::sensor`]) and what a
+/// simulated map samples.
+pub trait Field: Sync {
+    /// The field at `p` (µT).
+    fn field_at(&self, p: &Vector3<f64>) -> Vector3<f64>;
+
+    /// The field at each of `points`, in input order; fields with a faster
+    /// batch evaluation override it, with the same values.
+    fn field_at_many(&self, points: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+        points.iter().map(|p| self.field_at(p)).collect()
+    }
+}
+
+impl Field for DipoleField {
+    fn field_at(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        DipoleField::field_at(self, p)
+    }
+}
+
+impl Field for SourceField {
+    fn field_at(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        SourceField::field_at(self, p)
+    }
+
+    fn field_at_many(&self, points: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+        SourceField::field_at_many(self, points)
+    }
+}
+
 /// A point magnetic dipole.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Dipole {

@@ -46,53 +46,33 @@ pub mod building;
 pub mod field;
 pub mod odometry;
 mod random;
+pub mod room;
 pub mod scene;
+pub mod sensor;
 pub mod walk;
 
+pub use sensor::SensorParams;
+
 use crate::error::{Error, Result};
-use crate::io::{mag_csv, map_csv, tum};
+use crate::io::dataset::{Dataset, write_dataset};
 use crate::map::MagneticMap;
 use crate::recording::MagSample;
+use crate::stats::percentile;
 use crate::trajectory::{StampedPose, Trajectory};
 use crate::transform::GravityTransform;
+use crate::validate::{non_negative, positive, within};
 use field::SourceField;
 use nalgebra::Vector3;
 use odometry::{DriftParams, DriftRealisation};
 use rand_chacha::ChaCha8Rng;
 use random::{Stream, normal3, rng, uniform};
 use scene::{Change, Mode, Scene, SceneKind};
+use sensor::Magnetometer;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::path::Path;
 use walk::Walk;
-
-/// Magnetometer noise model.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct SensorParams {
-    /// White noise (µT per axis, per sample).
-    pub noise: f64,
-    /// Constant bias, drawn once per recording (µT per axis, σ): the
-    /// residual of a hard-iron calibration.
-    pub bias: f64,
-    /// Bias random walk (µT per axis per √s): temperature drift.
-    pub bias_drift: f64,
-    /// Residual soft-iron error: σ of the entries of the symmetric matrix
-    /// `E` in `(I + E)·B` (fraction), drawn once per recording. A spherical
-    /// calibration leaves 0.5–1 %, i.e. 0.2–0.5 µT that turn with the head.
-    pub soft_iron: f64,
-}
-
-impl Default for SensorParams {
-    fn default() -> Self {
-        Self {
-            noise: 0.4,
-            bias: 0.3,
-            bias_drift: 0.005,
-            soft_iron: 0.005,
-        }
-    }
-}
 
 /// What to simulate.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -151,74 +131,49 @@ impl SimOptions {
 
     /// Checks the options' ranges; the error names the option.
     pub fn validate(&self) -> Result<()> {
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(Error::Param(format!(
-                    "--{name} must be a positive number, got {v}"
-                )))
-            }
-        };
-        let non_negative = |name: &str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(Error::Param(format!(
-                    "--{name} must be a non-negative number, got {v}"
-                )))
-            }
-        };
         // Upper bounds keep a typo from asking for gigabytes.
-        let within = |name: &str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(Error::Param(format!(
-                    "--{name} must be within [{lo}, {hi}], got {v}"
-                )))
-            }
-        };
         if let Some(d) = self.duration {
             positive("duration", d)?;
             within("duration", d, 0.0, 36_000.0)?;
         }
         positive("rate", self.rate)?;
         within("rate", self.rate, 0.0, 1000.0)?;
-        positive("odometry-rate", self.odometry_rate)?;
-        within("odometry-rate", self.odometry_rate, 0.0, 1000.0)?;
+        positive("odometry_rate", self.odometry_rate)?;
+        within("odometry_rate", self.odometry_rate, 0.0, 1000.0)?;
         // Below 0.1 m the map would have millions of nodes.
         within("lambda", self.lambda, 0.1, 5.0)?;
-        non_negative("map-noise", self.map_noise_smooth)?;
-        non_negative("map-white-noise", self.map_noise_white)?;
-        non_negative("map-position-error", self.map_position_error)?;
-        non_negative("sensor-noise", self.sensor.noise)?;
-        non_negative("sensor-bias", self.sensor.bias)?;
-        non_negative("sensor-bias-drift", self.sensor.bias_drift)?;
-        non_negative("soft-iron", self.sensor.soft_iron)?;
+        non_negative("map_noise_smooth", self.map_noise_smooth)?;
+        non_negative("map_noise_white", self.map_noise_white)?;
+        non_negative("map_position_error", self.map_position_error)?;
+        non_negative("sensor.noise", self.sensor.noise)?;
+        non_negative("sensor.bias", self.sensor.bias)?;
+        non_negative("sensor.bias_drift", self.sensor.bias_drift)?;
+        non_negative("sensor.soft_iron", self.sensor.soft_iron)?;
         let d = &self.drift;
         for (name, v) in [
-            ("yaw-random-walk", d.yaw_random_walk_deg),
-            ("scale-random-walk", d.scale_random_walk),
-            ("vertical-random-walk", d.vertical_random_walk),
-            ("position-noise", d.position_noise),
-            ("attitude-noise", d.attitude_noise_deg),
+            ("drift.yaw_random_walk_deg", d.yaw_random_walk_deg),
+            ("drift.scale_random_walk", d.scale_random_walk),
+            ("drift.vertical_random_walk", d.vertical_random_walk),
+            ("drift.position_noise", d.position_noise),
+            ("drift.attitude_noise_deg", d.attitude_noise_deg),
         ] {
             non_negative(name, v)?;
         }
         if let Some(e) = d.scale_error
             && !(e.is_finite() && e.abs() < 0.5)
         {
-            return Err(Error::Param(format!(
-                "--scale-error must be within ±0.5, got {e}"
-            )));
+            return Err(Error::param(
+                "drift.scale_error",
+                format!("must be within ±0.5, got {e}"),
+            ));
         }
         if let Some(r) = d.yaw_rate_deg_per_min
             && !r.is_finite()
         {
-            return Err(Error::Param(format!(
-                "--yaw-drift must be a finite number, got {r}"
-            )));
+            return Err(Error::param(
+                "drift.yaw_rate_deg_per_min",
+                format!("must be a finite number, got {r}"),
+            ));
         }
         Ok(())
     }
@@ -386,25 +341,19 @@ impl Simulation {
     /// `dir/scene.json` and, with a survey, `dir/mapping/gt.tum` and
     /// `dir/mapping/mag.csv` (each atomically), creating folders as needed.
     pub fn write(&self, dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-        map_csv::write_map(&dir.join("map.csv"), &self.map)?;
-        tum::write_tum(&dir.join("odo.tum"), &self.query.odometry.poses)?;
-        mag_csv::write_mag(&dir.join("mag.csv"), &self.query.mag)?;
-        tum::write_tum(&dir.join("gt.tum"), &self.query.ground_truth.poses)?;
-        if !self.mapping.mag.is_empty() {
-            let m = dir.join("mapping");
-            std::fs::create_dir_all(&m).map_err(|e| Error::io(&m, e))?;
-            tum::write_tum(&m.join("gt.tum"), &self.mapping.ground_truth.poses)?;
-            mag_csv::write_mag(&m.join("mag.csv"), &self.mapping.mag)?;
-        }
-        let path = dir.join("scene.json");
-        let text = serde_json::to_string_pretty(&self.metadata)
-            .map_err(|e| Error::Param(format!("cannot serialise the metadata: {e}")))?;
-        crate::io::write_atomic(&path, |w| {
-            w.write_all(text.as_bytes())
-                .and_then(|_| w.write_all(b"\n"))
-                .map_err(|e| Error::io(&path, e))
-        })
+        let mapping = (!self.mapping.mag.is_empty())
+            .then_some((&self.mapping.ground_truth, self.mapping.mag.as_slice()));
+        write_dataset(
+            dir,
+            &Dataset {
+                map: &self.map,
+                odometry: &self.query.odometry,
+                mag: &self.query.mag,
+                ground_truth: &self.query.ground_truth,
+                mapping,
+            },
+        )?;
+        crate::io::write_json(&dir.join("scene.json"), &self.metadata)
     }
 }
 
@@ -442,42 +391,6 @@ impl SmoothField {
     }
 }
 
-/// Body-frame magnetometer samples of `field` along `walk` at `rate` Hz,
-/// up to `t_end`, and the initial bias drawn.
-fn magnetometer(
-    walk: &Walk,
-    field: &SourceField,
-    rate: f64,
-    t_end: f64,
-    params: &SensorParams,
-    rng: &mut ChaCha8Rng,
-) -> (Vec<MagSample>, Vector3<f64>) {
-    let poses: Vec<StampedPose> = walk
-        .sample(rate)
-        .into_iter()
-        .filter(|p| p.t <= t_end)
-        .collect();
-    let positions: Vec<Vector3<f64>> = poses.iter().map(|p| p.position).collect();
-    let fields = field.field_at_many(&positions);
-    let bias0 = normal3(rng, params.bias);
-    let mut bias = bias0;
-    let e = nalgebra::Matrix3::from_fn(|_, _| random::normal(rng) * params.soft_iron);
-    let soft_iron = nalgebra::Matrix3::identity() + (e + e.transpose()) * 0.5;
-    let dt = 1.0 / rate;
-    let samples = poses
-        .iter()
-        .zip(fields)
-        .map(|(p, b)| {
-            bias += normal3(rng, params.bias_drift * dt.sqrt());
-            MagSample {
-                t: p.t,
-                field: soft_iron * (p.rotation.inverse() * b) + bias + normal3(rng, params.noise),
-            }
-        })
-        .collect();
-    (samples, bias0)
-}
-
 fn summary(walk: &Walk, poses: &Trajectory, samples: usize) -> WalkSummary {
     WalkSummary {
         duration: walk.duration(),
@@ -490,15 +403,6 @@ fn summary(walk: &Walk, poses: &Trajectory, samples: usize) -> WalkSummary {
         poses: poses.poses.len(),
         samples,
     }
-}
-
-fn percentile(values: &[f64], q: f64) -> f64 {
-    if values.is_empty() {
-        return 0.0;
-    }
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 /// A map and what it was made of.
@@ -516,7 +420,7 @@ struct SurveyedMap {
 fn make_map(scene: &Scene, mapped: &[u32], options: &SimOptions) -> Result<SurveyedMap> {
     let nodes = scene.map_nodes(mapped, options.lambda);
     if nodes.is_empty() {
-        return Err(Error::Param(
+        return Err(Error::Internal(
             "the scene's mapped zones hold no map node".into(),
         ));
     }
@@ -552,8 +456,14 @@ fn record(
     let poses = Trajectory::new(walk.sample(options.odometry_rate));
     let t_end = poses.span().map_or(0.0, |s| s.1);
     let mut r = rng(options.seed, stream);
-    let (mag, bias) = magnetometer(walk, field, options.rate, t_end, &options.sensor, &mut r);
-    (poses, mag, bias)
+    let sensor = Magnetometer::draw(&options.sensor, &mut r);
+    let sampled: Vec<StampedPose> = walk
+        .sample(options.rate)
+        .into_iter()
+        .filter(|p| p.t <= t_end)
+        .collect();
+    let mag = sensor.record(&sampled, field, options.rate, &mut r);
+    (poses, mag, sensor.initial_bias())
 }
 
 /// The field's description for the metadata: the fast evaluation's error
@@ -576,8 +486,8 @@ fn field_info(scene: &Scene, points: &[Vector3<f64>], fields: &[Vector3<f64>]) -
             .sqrt(),
         evaluation_error_max: errors.iter().fold(0.0, |a, &b| a.max(b)),
         sources: scene.inventory.clone(),
-        anomaly_median: percentile(&anomalies, 0.5),
-        anomaly_p90: percentile(&anomalies, 0.9),
+        anomaly_median: percentile(&anomalies, 0.5).unwrap_or(0.0),
+        anomaly_p90: percentile(&anomalies, 0.9).unwrap_or(0.0),
     }
 }
 

@@ -113,7 +113,8 @@ const BEAM_SIGMA: f64 = 50.0;
 const BEAM_INDUCED: f64 = 10.0;
 
 /// The simulated buildings.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum SceneKind {
     /// Corridors and staircases of a 3-storey building (the paper's *corridor*).
@@ -155,15 +156,17 @@ impl FromStr for SceneKind {
             .into_iter()
             .find(|k| k.name() == s)
             .ok_or_else(|| {
-                Error::Param(format!(
-                    "unknown scene '{s}': expected corridor, atrium or offices"
-                ))
+                Error::param(
+                    "scene",
+                    format!("'{s}' is unknown: expected corridor, atrium or offices"),
+                )
             })
     }
 }
 
 /// What the query walk meets.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// The query walks the mapped area, in the field that was mapped.

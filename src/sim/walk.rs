@@ -216,7 +216,7 @@ pub(crate) fn plan(
         }
     }
     if pts.len() < 2 {
-        return Err(Error::Param(
+        return Err(Error::Internal(
             "a walk needs a route of at least two points".into(),
         ));
     }
@@ -231,7 +231,7 @@ pub(crate) fn plan(
     for p in &centre {
         let sensor = p + Vector3::new(0.0, 0.0, height);
         if !building.is_free(&sensor, 0.25) {
-            return Err(Error::Param(format!(
+            return Err(Error::Internal(format!(
                 "scene bug: the route leaves walkable space at ({:.2}, {:.2}, {:.2})",
                 p.x, p.y, p.z
             )));

@@ -117,7 +117,8 @@ fn vote_at(r: &mut ChaCha8Rng, centre: [f32; 3], yaw: f32, eps: f32, yaw_scale: 
 /// The windows of the oracle scenario of `seed` (a random `T_wa` of up to
 /// 50 m), prepared by the localizer of its map, with the paper's parameters.
 pub fn oracle_windows(seed: u64) -> (maght::Localizer, Vec<maght::PreparedWindow>) {
-    use maght::fixtures::{oracle, random_transform};
+    use maght::sim::room::random_transform;
+    use maght::testkit::oracle;
     let scenario = oracle(seed, random_transform(seed, 50.0));
     let params = maght::Params::default();
     let recording = maght::recording::Recording::new(
@@ -130,30 +131,100 @@ pub fn oracle_windows(seed: u64) -> (maght::Localizer, Vec<maght::PreparedWindow
     .expect("the oracle recording is valid");
     let localizer = maght::Localizer::new(&scenario.map, &params).expect("the oracle map is valid");
     let windows = recording
-        .windows(&params)
+        .windows(&params.windows())
         .iter()
         .map(|w| localizer.prepare(w))
         .collect();
     (localizer, windows)
 }
 
-/// Asserts the GPU results equal the CPU ones: same statuses, vote counts
-/// and cluster sizes; poses within 1e-3 m and 1e-4 rad. Returns how many
-/// poses are bit-identical.
-pub fn assert_same_results(gpu: &[maght::WindowResult], cpu: &[maght::WindowResult]) -> usize {
+/// What the parity tests compare of a window's outcome: index, samples,
+/// votes, cluster size, runner-up, time span and pose.
+pub trait Outcome {
+    /// The compared fields.
+    fn outcome(
+        &self,
+    ) -> (
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        f64,
+        f64,
+        Option<maght::GravityTransform>,
+    );
+}
+
+impl Outcome for maght::Candidate {
+    fn outcome(
+        &self,
+    ) -> (
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        f64,
+        f64,
+        Option<maght::GravityTransform>,
+    ) {
+        let pose = self.cluster.map(|p| p.map_from_odom);
+        (
+            self.window,
+            self.samples,
+            self.votes,
+            self.cluster_size,
+            self.runner_up,
+            self.t_start,
+            self.t_end,
+            pose,
+        )
+    }
+}
+
+impl Outcome for maght::WindowResult {
+    fn outcome(
+        &self,
+    ) -> (
+        usize,
+        usize,
+        usize,
+        usize,
+        usize,
+        f64,
+        f64,
+        Option<maght::GravityTransform>,
+    ) {
+        (
+            self.window,
+            self.samples,
+            self.votes,
+            self.cluster_size,
+            self.runner_up,
+            self.t_start,
+            self.t_end,
+            self.pose,
+        )
+    }
+}
+
+/// Asserts the GPU outcomes (candidates or decided results) equal the CPU
+/// ones: same statuses, vote counts and cluster sizes; poses within 1e-3 m
+/// and 1e-4 rad. Returns how many poses are bit-identical.
+pub fn assert_same_results<T: Outcome>(gpu: &[T], cpu: &[T]) -> usize {
     assert_eq!(gpu.len(), cpu.len());
     let mut identical = 0;
     for (g, c) in gpu.iter().zip(cpu) {
-        let w = c.window;
-        assert_eq!(g.window, c.window);
-        assert_eq!(g.samples, c.samples, "window {w}: samples");
-        assert_eq!(g.votes, c.votes, "window {w}: votes");
-        assert_eq!(g.cluster_size, c.cluster_size, "window {w}: cluster size");
-        assert_eq!(g.runner_up, c.runner_up, "window {w}: runner-up");
-        assert!(
-            g.t_start.to_bits() == c.t_start.to_bits() && g.t_end.to_bits() == c.t_end.to_bits()
-        );
-        match (g.pose, c.pose) {
+        let (gw, gs, gv, gc, gr, gt0, gt1, gp) = g.outcome();
+        let (w, cs, cv, cc, cr, ct0, ct1, cp) = c.outcome();
+        assert_eq!(gw, w);
+        assert_eq!(gs, cs, "window {w}: samples");
+        assert_eq!(gv, cv, "window {w}: votes");
+        assert_eq!(gc, cc, "window {w}: cluster size");
+        assert_eq!(gr, cr, "window {w}: runner-up");
+        assert!(gt0.to_bits() == ct0.to_bits() && gt1.to_bits() == ct1.to_bits());
+        match (gp, cp) {
             (None, None) => identical += 1,
             (Some(a), Some(b)) => {
                 let dt = (a.translation() - b.translation()).norm();

@@ -1,5 +1,25 @@
 //! The MagHT localizer: matching, voting, clustering and estimation for each
-//! window, on the CPU reference backend (the GPU backend lives in `gpu/`).
+//! window, then the decision; on the CPU reference backend (the GPU backend,
+//! in `gpu/`, takes the same prepared windows and gives the same
+//! candidates).
+//!
+//! # One entry point
+//!
+//! [`BatchLocalizer::locate_recording`] takes a [`Recording`] and returns
+//! one **decided** [`WindowResult`] per window: the pose when the window is
+//! reported, `None` otherwise, and the confidence. It runs, for chunks of
+//! windows, [`Localizer::prepare`] (features, headings, δ), the backend's
+//! [`BatchLocalizer::candidates`] (votes, DBSCAN, the largest cluster's
+//! centroid, the refinement: a [`Candidate`], which has no pose field — a
+//! candidate cannot be mistaken for a decision), and the [`decision`] step
+//! (agreement with the neighbouring windows, the confidence model,
+//! `min_confidence`). The CPU [`Localizer`] and the GPU backend both
+//! implement [`BatchLocalizer`], so every caller — the command line, bulk
+//! relocalization, benchmarks, experiments — goes through the same code.
+//!
+//! The crate's front page shows it in fifteen lines.
+
+pub mod decision;
 
 use crate::cluster::{DbscanParams, dbscan};
 use crate::confidence::Features;
@@ -10,10 +30,11 @@ use crate::layout::{MapNode, Sample, Vote};
 use crate::map::MagneticMap;
 use crate::map::interp::FieldInterpolator;
 use crate::params::Params;
-use crate::recording::Window;
+use crate::recording::{Recording, Window};
 use crate::refine::{RefineOptions, refine};
 use crate::transform::GravityTransform;
 use crate::vote::cast_votes;
+use decision::Sequencer;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -36,7 +57,45 @@ pub struct PreparedWindow {
     pub samples: Vec<Sample>,
 }
 
-/// The outcome for one window, in the contract's terms.
+/// What a window's largest cluster says, before the decision: the pose it
+/// gives and the features the decision scores. It has no `pose` field on
+/// purpose: only [`decision`] turns it into a reported pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Candidate {
+    /// Window index k.
+    pub window: usize,
+    /// Timestamp of the first magnetometer sample.
+    pub t_start: f64,
+    /// Timestamp of the last magnetometer sample.
+    pub t_end: f64,
+    /// Number of measurements used.
+    pub samples: usize,
+    /// Number of votes cast.
+    pub votes: usize,
+    /// Votes in the selected cluster (0 when none).
+    pub cluster_size: usize,
+    /// Votes in the second largest cluster (0 when none).
+    pub runner_up: usize,
+    /// The cluster's pose and features; `None` when the votes formed no
+    /// cluster.
+    pub cluster: Option<ClusterPose>,
+}
+
+/// The pose a cluster gives and how well the window fits the map there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClusterPose {
+    /// `T_wa` relative to the original odometry frame: the cluster's
+    /// centroid, refined unless refinement is off.
+    pub map_from_odom: GravityTransform,
+    /// The window's barycentre in `a`, where neighbouring windows' poses
+    /// are compared.
+    pub centre: Vector3<f64>,
+    /// The features at that pose, without the neighbour agreement (which
+    /// the decision adds).
+    pub features: Features,
+}
+
+/// The decided outcome for one window, in the contract's terms.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WindowResult {
     /// Window index k.
@@ -45,7 +104,8 @@ pub struct WindowResult {
     pub t_start: f64,
     /// Timestamp of the last magnetometer sample.
     pub t_end: f64,
-    /// `T_wa` relative to the original odometry frame, or `None`.
+    /// `T_wa` relative to the original odometry frame, or `None` (no
+    /// cluster, or rejected).
     pub pose: Option<GravityTransform>,
     /// Number of measurements used.
     pub samples: usize,
@@ -56,7 +116,7 @@ pub struct WindowResult {
     /// Votes in the second largest cluster (0 when none).
     pub runner_up: usize,
     /// How sure the localizer is, for windows that had a cluster (also
-    /// those rejected by `--min-confidence`, whose `pose` is `None`).
+    /// those rejected by `min_confidence`, whose `pose` is `None`).
     pub confidence: Option<WindowConfidence>,
 }
 
@@ -67,14 +127,10 @@ pub struct WindowConfidence {
     pub score: f64,
     /// Calibrated probability that the window is correct.
     pub probability: f64,
-    /// The features the score is based on.
+    /// The features the score is based on, neighbour agreement included.
     pub features: Features,
     /// The pose the cluster gave, `T_wa`, whether or not it is reported.
     pub candidate: GravityTransform,
-    /// The window's barycentre in `a`, where neighbouring windows' poses
-    /// are compared.
-    #[serde(skip)]
-    pub centre: Vector3<f64>,
 }
 
 /// Time spent in each stage of the CPU path, in seconds of CPU time.
@@ -106,19 +162,6 @@ impl CpuStageTimes {
     }
 }
 
-/// Which implementation runs the localizer.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Backend {
-    /// The CPU reference path (all cores).
-    Cpu,
-    /// The GPU batch path (wgpu compute shaders).
-    Gpu,
-    /// The GPU when an adapter exists, otherwise the CPU.
-    #[default]
-    Auto,
-}
-
 /// The map prepared for localization: nodes in GPU layout, their feature
 /// index, and the parameters.
 pub struct Localizer {
@@ -144,11 +187,12 @@ impl Localizer {
     /// heading and cannot vote; they are left out.
     pub fn new(map: &MagneticMap, params: &Params) -> Result<Localizer> {
         params.validate()?;
-        let (lo, hi) = map
-            .bounds()
-            .ok_or_else(|| Error::Param("the map has no nodes".into()))?;
+        let (lo, hi) = map.bounds().ok_or(Error::EmptyMap)?;
         if map.len() >= u32::MAX as usize {
-            return Err(Error::Param("maps are limited to 2^32 - 1 nodes".into()));
+            return Err(Error::param(
+                "map",
+                format!("has {} nodes; at most 2^32 - 1 are supported", map.len()),
+            ));
         }
         // Rounded so that map-local coordinates are easy to read when debugging.
         let origin = ((lo + hi) / 2.0).map(|v| v.round());
@@ -189,6 +233,7 @@ impl Localizer {
     }
 
     /// The map nodes in GPU layout.
+    #[doc(hidden)]
     pub fn nodes(&self) -> &[MapNode] {
         &self.nodes
     }
@@ -199,6 +244,7 @@ impl Localizer {
     }
 
     /// The feature index over the nodes.
+    #[doc(hidden)]
     pub fn index(&self) -> &FeatureIndex {
         &self.index
     }
@@ -277,31 +323,26 @@ impl Localizer {
         );
     }
 
-    /// Localizes one window on the CPU.
-    pub fn locate(&self, window: &Window) -> WindowResult {
-        self.locate_one(&self.prepare(window))
+    /// The candidate of one prepared window, on the calling thread.
+    pub fn candidate(&self, window: &PreparedWindow) -> Candidate {
+        self.candidate_with(window, &mut Scratch::default())
     }
 
-    /// Localizes one prepared window on the calling thread.
-    pub fn locate_one(&self, window: &PreparedWindow) -> WindowResult {
-        self.locate_prepared(window, &mut Scratch::default())
-    }
-
-    fn locate_prepared(&self, window: &PreparedWindow, scratch: &mut Scratch) -> WindowResult {
+    fn candidate_with(&self, window: &PreparedWindow, scratch: &mut Scratch) -> Candidate {
         self.cast(window, scratch);
         let clustering = dbscan(&scratch.votes, &self.dbscan_params());
         let est = estimate(&scratch.votes, &clustering);
-        self.finish(window, scratch.votes.len(), est)
+        self.candidate_from(window, scratch.votes.len(), est)
     }
 
-    /// [`Localizer::locate_prepared`] with the time of each stage added to
+    /// [`Localizer::candidate_with`] with the time of each stage added to
     /// `times`.
-    fn locate_timed(
+    fn candidate_timed(
         &self,
         window: &PreparedWindow,
         scratch: &mut Scratch,
         times: &mut CpuStageTimes,
-    ) -> WindowResult {
+    ) -> Candidate {
         let t0 = Instant::now();
         scratch.offsets.clear();
         scratch.matched.clear();
@@ -323,7 +364,7 @@ impl Localizer {
         let clustering = dbscan(&scratch.votes, &self.dbscan_params());
         let t3 = Instant::now();
         let est = estimate(&scratch.votes, &clustering);
-        let result = self.finish(window, scratch.votes.len(), est);
+        let result = self.candidate_from(window, scratch.votes.len(), est);
         let t4 = Instant::now();
         times.matching += (t1 - t0).as_secs_f64();
         times.voting += (t2 - t1).as_secs_f64();
@@ -334,39 +375,39 @@ impl Localizer {
         result
     }
 
-    /// Like [`Localizer::locate_batch`], also returning the time spent in
+    /// Like [`Localizer::candidate_batch`], also returning the time spent in
     /// each stage (summed over threads, so they add up to CPU time, not to
-    /// wall time). The results are the same.
-    pub fn locate_batch_timed(
+    /// wall time). The candidates are the same.
+    pub fn candidate_batch_timed(
         &self,
         windows: &[PreparedWindow],
-    ) -> (Vec<WindowResult>, CpuStageTimes) {
-        let parts: Vec<(WindowResult, CpuStageTimes)> = windows
+    ) -> (Vec<Candidate>, CpuStageTimes) {
+        let parts: Vec<(Candidate, CpuStageTimes)> = windows
             .par_iter()
             .map_init(Scratch::default, |scratch, w| {
                 let mut t = CpuStageTimes::default();
-                let r = self.locate_timed(w, scratch, &mut t);
+                let r = self.candidate_timed(w, scratch, &mut t);
                 (r, t)
             })
             .collect();
         let mut total = CpuStageTimes::default();
-        let results = parts
+        let candidates = parts
             .into_iter()
             .map(|(r, t)| {
                 total.add(&t);
                 r
             })
             .collect();
-        (results, total)
+        (candidates, total)
     }
 
-    /// Localizes many prepared windows on all cores (rayon); the output is in
-    /// window order and independent of the number of threads.
-    pub fn locate_batch(&self, windows: &[PreparedWindow]) -> Vec<WindowResult> {
+    /// The candidates of many prepared windows on all cores (rayon); the
+    /// output is in window order and independent of the number of threads.
+    pub fn candidate_batch(&self, windows: &[PreparedWindow]) -> Vec<Candidate> {
         windows
             .par_iter()
             .map_init(Scratch::default, |scratch, w| {
-                self.locate_prepared(w, scratch)
+                self.candidate_with(w, scratch)
             })
             .collect()
     }
@@ -388,26 +429,27 @@ impl Localizer {
     }
 
     /// Turns a cluster estimate, made in the map-origin frame from samples
-    /// relative to the window barycentre, into `T_wa` for the original `a`:
-    /// `T_wa = T_w,origin · T̂ · T_barycentre,a`.
-    pub fn finish(
+    /// relative to the window barycentre, into the candidate `T_wa` for the
+    /// original `a`: `T_wa = T_w,origin · T̂ · T_barycentre,a`, refined and
+    /// with its features. The GPU backend ends each window here too.
+    pub(crate) fn candidate_from(
         &self,
         window: &PreparedWindow,
         votes: usize,
         est: Option<ClusterEstimate>,
-    ) -> WindowResult {
+    ) -> Candidate {
+        let mut candidate = Candidate {
+            window: window.index,
+            t_start: window.t_start,
+            t_end: window.t_end,
+            samples: window.samples.len(),
+            votes,
+            cluster_size: 0,
+            runner_up: 0,
+            cluster: None,
+        };
         let Some(e) = est else {
-            return WindowResult {
-                window: window.index,
-                t_start: window.t_start,
-                t_end: window.t_end,
-                pose: None,
-                samples: window.samples.len(),
-                votes,
-                cluster_size: 0,
-                runner_up: 0,
-                confidence: None,
-            };
+            return candidate;
         };
         // The measurements in the re-centred frame, fields rebuilt from
         // their features and headings.
@@ -434,46 +476,130 @@ impl Localizer {
             e.size,
             e.runner_up,
         );
-        let model = &self.params.confidence_model;
-        let candidate = map_from_centred.compose(&centred_from_a);
-        // Scored here without neighbours; `confidence::decide` adds the
-        // agreement with the neighbouring windows and makes the decision.
-        let confidence = WindowConfidence {
-            score: model.score(&features),
-            probability: model.probability(&features),
-            features,
-            candidate,
+        candidate.cluster_size = e.size;
+        candidate.runner_up = e.runner_up;
+        candidate.cluster = Some(ClusterPose {
+            map_from_odom: map_from_centred.compose(&centred_from_a),
             centre: window.origin,
-        };
-        WindowResult {
-            window: window.index,
-            t_start: window.t_start,
-            t_end: window.t_end,
-            pose: Some(candidate),
-            samples: window.samples.len(),
-            votes,
-            cluster_size: e.size,
-            runner_up: e.runner_up,
-            confidence: Some(confidence),
-        }
+            features,
+        });
+        candidate
     }
 }
 
-/// Anything that localizes batches of prepared windows: the CPU
-/// [`Localizer`] and the GPU backend. Results come in window order.
+/// Windows localized per chunk by [`BatchLocalizer::locate_recording`]:
+/// enough to keep every core (or the GPU) busy, few enough that the
+/// prepared windows of a chunk take little memory.
+pub const CHUNK_WINDOWS: usize = 8192;
+
+/// Anything that turns prepared windows into candidates — the CPU
+/// [`Localizer`] and the GPU backend — and, through its provided methods,
+/// the one entry point that localizes a recording and returns decided
+/// results. Implementors provide [`localizer`](Self::localizer),
+/// [`candidates`](Self::candidates) and [`describe`](Self::describe) only.
 pub trait BatchLocalizer: Send + Sync {
-    /// Localizes the windows, returning one result per window, in order.
-    fn locate_batch(&self, windows: &[PreparedWindow]) -> Result<Vec<WindowResult>>;
+    /// The map and parameters the candidates are made against (its
+    /// [`Localizer::prepare`] prepares the windows, its parameters decide).
+    fn localizer(&self) -> &Localizer;
+
+    /// The candidates of the windows, one per window, in order.
+    fn candidates(&self, windows: &[PreparedWindow]) -> Result<Vec<Candidate>>;
+
     /// A one-line description of the backend (e.g. the adapter's name).
     fn describe(&self) -> String;
+
+    /// Localizes every window of `recording` and decides each one: the
+    /// library's entry point. Results are in window order, and the same on
+    /// every backend and for any number of threads.
+    fn locate_recording(&self, recording: &Recording) -> Result<Vec<WindowResult>> {
+        let mut out = Vec::new();
+        self.locate_recording_chunked(recording, CHUNK_WINDOWS, &mut |chunk| {
+            out.extend(chunk);
+            Ok(())
+        })?;
+        Ok(out)
+    }
+
+    /// [`locate_recording`](Self::locate_recording) streamed: windows are
+    /// prepared and localized `chunk_windows` at a time, and `sink` gets
+    /// the decided results in order as soon as their neighbours are known,
+    /// so memory is bounded by the chunk, not by the recording. Returns the
+    /// number of windows. The results are the same for any chunk size.
+    fn locate_recording_chunked(
+        &self,
+        recording: &Recording,
+        chunk_windows: usize,
+        sink: &mut dyn FnMut(Vec<WindowResult>) -> Result<()>,
+    ) -> Result<usize> {
+        let localizer = self.localizer();
+        let params = localizer.params();
+        if recording.lambda() != params.lambda {
+            return Err(Error::param(
+                "lambda",
+                format!(
+                    "is {} in the localizer but the recording was down-sampled at {}",
+                    params.lambda,
+                    recording.lambda()
+                ),
+            ));
+        }
+        let spec = params.windows();
+        let n = recording.window_count(&spec);
+        let chunk = chunk_windows.max(1);
+        let mut sequencer = Sequencer::new(params.confidence_model, params.min_confidence);
+        for start in (0..n).step_by(chunk) {
+            let end = (start + chunk).min(n);
+            let windows: Vec<PreparedWindow> = (start..end)
+                .into_par_iter()
+                .map(|k| localizer.prepare(&recording.window(k, &spec)))
+                .collect();
+            sink(sequencer.push(self.candidates(&windows)?))?;
+        }
+        sink(sequencer.finish())?;
+        Ok(n)
+    }
+
+    /// Localizes and decides prepared windows that follow each other along
+    /// one walk (each window's neighbours are the windows beside it in
+    /// `windows`), for callers that make their windows themselves.
+    fn locate_windows(&self, windows: &[PreparedWindow]) -> Result<Vec<WindowResult>> {
+        let params = self.localizer().params();
+        Ok(decision::decide(
+            &self.candidates(windows)?,
+            &[],
+            &[],
+            &params.confidence_model,
+            params.min_confidence,
+        ))
+    }
 }
 
 impl BatchLocalizer for Localizer {
-    fn locate_batch(&self, windows: &[PreparedWindow]) -> Result<Vec<WindowResult>> {
-        Ok(Localizer::locate_batch(self, windows))
+    fn localizer(&self) -> &Localizer {
+        self
+    }
+
+    fn candidates(&self, windows: &[PreparedWindow]) -> Result<Vec<Candidate>> {
+        Ok(self.candidate_batch(windows))
     }
 
     fn describe(&self) -> String {
         format!("cpu ({} threads)", rayon::current_num_threads())
+    }
+}
+
+/// A reference to a backend is a backend (so `&Localizer` can be boxed as
+/// the CPU path of [`crate::backend::OpenedBackend`]).
+impl<T: BatchLocalizer + ?Sized> BatchLocalizer for &T {
+    fn localizer(&self) -> &Localizer {
+        (**self).localizer()
+    }
+
+    fn candidates(&self, windows: &[PreparedWindow]) -> Result<Vec<Candidate>> {
+        (**self).candidates(windows)
+    }
+
+    fn describe(&self) -> String {
+        (**self).describe()
     }
 }

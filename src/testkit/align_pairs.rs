@@ -1,6 +1,6 @@
 //! Alignment scenarios with exact ground truth, shared by the tests and the
 //! sweep example: maps of one building's field (dipoles in the floor and
-//! ceiling slabs plus Earth's field, [`crate::fixtures::dipole_field`]),
+//! ceiling slabs plus Earth's field, [`crate::sim::room::dipole_field`]),
 //! each sampled on its own BCO lattice in its own gravity frame — the
 //! lattice is laid out in the map's frame, node positions are mapped into
 //! the building frame `w` to evaluate the field, and the field vectors are
@@ -12,10 +12,10 @@
 //! volume `maght simulate` maps, cut into two maps, each on its own lattice
 //! in its own frame.
 
-use crate::fixtures::{dipole_field, random_transform};
 use crate::map::{MagneticMap, bco_lattice};
 use crate::sim::building::Ground;
 use crate::sim::field::{Dipole, DipoleField};
+use crate::sim::room::{dipole_field, random_transform};
 use crate::sim::scene::{MAP_BAND, MAP_INSET, Mode, Scene};
 use crate::transform::GravityTransform;
 use nalgebra::{Vector2, Vector3};
@@ -27,7 +27,7 @@ use rand_distr::{Distribution, Normal};
 pub const FLOOR_HEIGHT: f64 = 3.6;
 
 /// Walking-height band of the maps above a floor (m): the band
-/// [`crate::fixtures::room`] maps.
+/// [`crate::testkit::room`] maps.
 pub const BAND: (f64, f64) = (0.75, 1.75);
 
 /// A building of side `size` with one dipole per 10 m² of floor

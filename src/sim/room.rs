@@ -1,10 +1,12 @@
-//! Small analytic scenarios with exact ground truth, shared by the tests and
-//! the benchmarks: a field of a few dipoles plus a uniform background,
-//! sampled on the paper's BCO lattice, and a walk through it recorded by
-//! odometry in a gravity frame offset by a known transform.
+//! Analytic rooms: a few magnetised steel dipoles in the floor and ceiling
+//! slabs of a square room plus a uniform background, sampled on the paper's
+//! BCO lattice, and smooth walks through the room recorded in a gravity
+//! frame offset by a known transform. Exact ground truth and fast to make:
+//! the building blocks of the tests' scenarios
+//! ([`testkit`](crate::testkit)), of `maght bench`'s synthetic maps and of
+//! the library's example.
 
 use crate::map::{MagneticMap, bco_lattice};
-use crate::recording::MagSample;
 use crate::sim::field::{Dipole, DipoleField};
 use crate::trajectory::{StampedPose, Trajectory};
 use crate::transform::GravityTransform;
@@ -12,23 +14,6 @@ use nalgebra::{UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
-
-/// A map, a recording and the truth that links them.
-#[derive(Debug, Clone)]
-pub struct Scenario {
-    /// The field the map and the recording were sampled from.
-    pub field: DipoleField,
-    /// The map (frame w).
-    pub map: MagneticMap,
-    /// Body poses in w.
-    pub ground_truth: Trajectory,
-    /// Body poses in the odometry frame a.
-    pub odometry: Trajectory,
-    /// Body-frame magnetometer samples.
-    pub mag: Vec<MagSample>,
-    /// The true `T_wa`.
-    pub map_from_odom: GravityTransform,
-}
 
 /// A field over the box `[0, size] × [0, size] × [0, 3]` with `n` dipoles of
 /// 100–600 A·m² in the floor (z = −0.3) and ceiling (z = 3.3) slabs, and
@@ -150,25 +135,6 @@ pub fn to_odometry(ground_truth: &Trajectory, map_from_odom: &GravityTransform) 
     )
 }
 
-/// Body-frame magnetometer samples of `field` along `ground_truth` at `rate` Hz.
-pub fn magnetometer(field: &DipoleField, ground_truth: &Trajectory, rate: f64) -> Vec<MagSample> {
-    let Some((t0, t1)) = ground_truth.span() else {
-        return Vec::new();
-    };
-    let n = ((t1 - t0) * rate).floor() as usize + 1;
-    (0..n)
-        .filter_map(|i| {
-            let t = t0 + i as f64 / rate;
-            let pose = ground_truth.interpolate(t)?;
-            let b = field.field_at(&pose.position);
-            Some(MagSample {
-                t,
-                field: pose.rotation.inverse() * b,
-            })
-        })
-        .collect()
-}
-
 /// A random gravity transform with a translation of up to `reach` metres.
 pub fn random_transform(seed: u64, reach: f64) -> GravityTransform {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7f4a);
@@ -178,74 +144,4 @@ pub fn random_transform(seed: u64, reach: f64) -> GravityTransform {
         rng.random_range(-reach / 10.0..reach / 10.0),
         rng.random_range(-PI..PI),
     )
-}
-
-/// The oracle scenario: a 20 m × 20 m room (see [`room`]).
-pub fn oracle(seed: u64, map_from_odom: GravityTransform) -> Scenario {
-    room(seed, 20.0, 60.0, map_from_odom)
-}
-
-/// A square room of side `size` whose floor and ceiling slabs hold one
-/// dipole of 100–600 A·m² per 10 m² (anomalies of several µT at walking
-/// height, as near reinforced concrete), its map on the BCO lattice
-/// (λ = 0.5, z from 0.75 to 1.75 m around the walking height), and a walk of
-/// `seconds` recorded in the frame a of `map_from_odom`: odometry at 30 Hz,
-/// magnetometer at 100 Hz. A 32 m room has a map of about 11 000 nodes,
-/// the size of the paper's corridor map.
-pub fn room(seed: u64, size: f64, seconds: f64, map_from_odom: GravityTransform) -> Scenario {
-    room_walk(seed, seed, size, seconds, map_from_odom)
-}
-
-/// Like [`room`], with the walk drawn from its own seed: several walks
-/// through one room share one map.
-pub fn room_walk(
-    field_seed: u64,
-    walk_seed: u64,
-    size: f64,
-    seconds: f64,
-    map_from_odom: GravityTransform,
-) -> Scenario {
-    let field = dipole_field(field_seed, size, (size * size / 10.0).round() as usize);
-    let map = lattice_map(&field, size, (0.75, 1.75), 0.5);
-    let ground_truth = walk(walk_seed, size, seconds, 30.0);
-    let odometry = to_odometry(&ground_truth, &map_from_odom);
-    let mag = magnetometer(&field, &ground_truth, 100.0);
-    Scenario {
-        field,
-        map,
-        ground_truth,
-        odometry,
-        mag,
-        map_from_odom,
-    }
-}
-
-/// Paths of a scenario written to disk by [`write_files`].
-#[derive(Debug, Clone)]
-pub struct ScenarioFiles {
-    /// The map CSV.
-    pub map: std::path::PathBuf,
-    /// The odometry (TUM, frame a).
-    pub odometry: std::path::PathBuf,
-    /// The magnetometer CSV (body frame).
-    pub mag: std::path::PathBuf,
-    /// The ground truth (TUM, frame w).
-    pub ground_truth: std::path::PathBuf,
-}
-
-/// Writes a scenario in the contract's formats into `dir`
-/// (`map.csv`, `odo.tum`, `mag.csv`, `gt.tum`).
-pub fn write_files(scenario: &Scenario, dir: &std::path::Path) -> crate::Result<ScenarioFiles> {
-    use crate::io::{mag_csv, map_csv, tum};
-    let files = ScenarioFiles {
-        map: dir.join("map.csv"),
-        odometry: dir.join("odo.tum"),
-        mag: dir.join("mag.csv"),
-        ground_truth: dir.join("gt.tum"),
-    };
-    map_csv::write_map(&files.map, &scenario.map)?;
-    tum::write_tum(&files.odometry, &scenario.odometry.poses)?;
-    mag_csv::write_mag(&files.mag, &scenario.mag)?;
-    tum::write_tum(&files.ground_truth, &scenario.ground_truth.poses)?;
-    Ok(files)
 }
