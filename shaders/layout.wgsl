@@ -3,7 +3,8 @@
 // KEEP IN SYNC with `src/layout.rs` (MapNode, Sample, Vote) and
 // `src/gpu/layout.rs` (the uniform blocks and the hash-table slot): the same
 // structs, the same field order, the same sizes. `tests/gpu_stages.rs` checks
-// the Rust sizes; `build.rs` validates this file concatenated with each stage.
+// member names, offsets, types and sizes against naga's reflection of this
+// file; `build.rs` validates it concatenated with each stage.
 //
 // Every stage's WGSL is this file followed by `shaders/<stage>.wgsl`; the
 // helpers below are the ones whose CPU mirrors live in `src/gpu/`.

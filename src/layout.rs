@@ -5,7 +5,8 @@
 //! `vec3`, whose 16-byte alignment would add hidden padding).
 //!
 //! **Keep in sync with `shaders/layout.wgsl`**: the same structs, the same
-//! field order, the same sizes. `tests/gpu_stages.rs` checks the sizes.
+//! field order, the same sizes. `tests/gpu_stages.rs` checks member names,
+//! offsets, types and sizes against naga's reflection of the WGSL.
 
 use bytemuck::{Pod, Zeroable};
 

@@ -112,3 +112,8 @@ pub use params::Params;
 pub use recording::{MagSample, Recording, WindowSpec};
 pub use trajectory::{StampedPose, Trajectory};
 pub use transform::GravityTransform;
+
+/// The README's Rust examples, run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

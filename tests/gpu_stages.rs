@@ -78,18 +78,85 @@ fn close(a: f32, b: f32) -> bool {
 
 #[test]
 fn layouts_match_the_wgsl_structs() {
-    // The Rust sizes...
+    // The Rust structs, field by field: name, offset and scalar type (the
+    // closure checks that the field really has that type).
+    macro_rules! layout {
+        ($t:ty { $($f:ident: $k:ident),* $(,)? }) => {{
+            $(let _: fn(&$t) -> &$k = |s| &s.$f;)*
+            (
+                stringify!($t),
+                std::mem::size_of::<$t>(),
+                vec![$((stringify!($f), std::mem::offset_of!($t, $f), stringify!($k))),*],
+            )
+        }};
+    }
     let rust = [
-        ("MapNode", std::mem::size_of::<MapNode>()),
-        ("Sample", std::mem::size_of::<Sample>()),
-        ("Vote", std::mem::size_of::<Vote>()),
-        ("GridParams", std::mem::size_of::<GridParams>()),
-        ("Dispatch", std::mem::size_of::<Dispatch>()),
-        ("CountParams", std::mem::size_of::<CountParams>()),
-        ("Slot", std::mem::size_of::<Slot>()),
+        layout!(MapNode {
+            px: f32,
+            py: f32,
+            pz: f32,
+            hx: f32,
+            hy: f32,
+            fxy: f32,
+            fz: f32,
+            pad: f32
+        }),
+        layout!(Sample {
+            px: f32,
+            py: f32,
+            pz: f32,
+            hx: f32,
+            hy: f32,
+            fxy: f32,
+            fz: f32,
+            delta: f32
+        }),
+        layout!(Vote {
+            x: f32,
+            y: f32,
+            z: f32,
+            c: f32,
+            s: f32
+        }),
+        layout!(GridParams {
+            lo_x: f32,
+            lo_y: f32,
+            inv_cell: f32,
+            reach: f32,
+            nx: u32,
+            ny: u32,
+            n_grid: u32,
+            zero: u32,
+        }),
+        layout!(Dispatch {
+            n: u32,
+            begin: u32,
+            base: u32,
+            phase: u32
+        }),
+        layout!(CountParams {
+            n_windows: u32,
+            min_pts: u32,
+            n_bins: u32,
+            k_sub: u32,
+            inv_cell: f32,
+            n_votes: u32,
+            yaw_scale: f32,
+            t2: f32,
+            budget: u32,
+            zero: u32,
+            pad0: u32,
+            pad1: u32,
+        }),
+        layout!(Slot {
+            key: u32,
+            count: u32
+        }),
     ];
-    assert_eq!(rust.map(|(_, s)| s), [32, 32, 20, 32, 16, 48, 8]);
-    // ... equal naga's layout of the WGSL structs, in every stage.
+    assert_eq!(rust.clone().map(|(_, s, _)| s), [32, 32, 20, 32, 16, 48, 8]);
+    // ... equal naga's layout of the WGSL structs, in every stage: the same
+    // members in the same order at the same offsets with the same types
+    // (swapping two fields on one side fails), and the same size.
     for source in [
         shaders::FEATURE_GRID,
         shaders::RANGE_MATCH,
@@ -102,13 +169,37 @@ fn layouts_match_the_wgsl_structs() {
             naga::front::wgsl::parse_str(source).expect("valid WGSL (checked by build.rs)");
         let mut layouter = naga::proc::Layouter::default();
         layouter.update(module.to_ctx()).expect("layout");
-        for (name, size) in rust {
-            let (handle, _) = module
+        for (name, size, fields) in &rust {
+            let (handle, ty) = module
                 .types
                 .iter()
-                .find(|(_, t)| t.name.as_deref() == Some(name))
+                .find(|(_, t)| t.name.as_deref() == Some(*name))
                 .unwrap_or_else(|| panic!("struct {name} missing from layout.wgsl"));
-            assert_eq!(layouter[handle].size as usize, size, "size of {name}");
+            assert_eq!(layouter[handle].size as usize, *size, "size of {name}");
+            let naga::TypeInner::Struct { members, .. } = &ty.inner else {
+                panic!("{name} is not a struct in layout.wgsl");
+            };
+            let wgsl: Vec<(String, usize, &str)> = members
+                .iter()
+                .map(|m| {
+                    let scalar = match module.types[m.ty].inner {
+                        naga::TypeInner::Scalar(s) | naga::TypeInner::Atomic(s) => s,
+                        ref other => panic!("{name}.{:?}: not a scalar: {other:?}", m.name),
+                    };
+                    let kind = match (scalar.kind, scalar.width) {
+                        (naga::ScalarKind::Float, 4) => "f32",
+                        (naga::ScalarKind::Uint, 4) => "u32",
+                        (naga::ScalarKind::Sint, 4) => "i32",
+                        other => panic!("{name}.{:?}: unexpected scalar {other:?}", m.name),
+                    };
+                    (m.name.clone().unwrap_or_default(), m.offset as usize, kind)
+                })
+                .collect();
+            let rust: Vec<(String, usize, &str)> = fields
+                .iter()
+                .map(|&(f, o, k)| (f.to_string(), o, k))
+                .collect();
+            assert_eq!(wgsl, rust, "members of {name}");
         }
     }
 }

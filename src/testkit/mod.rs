@@ -5,6 +5,7 @@
 //! ([`align_pairs`]).
 
 pub mod align_pairs;
+pub mod map_check;
 
 use crate::io::dataset::{Dataset, DatasetFiles, write_dataset};
 use crate::map::MagneticMap;

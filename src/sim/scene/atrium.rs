@@ -246,7 +246,7 @@ pub(super) fn build(s: &mut Sources) -> Layout {
         building: b,
         graph: g,
         survey: SurveyPlan::Route(route),
-        query: query,
+        query,
         normal,
         unmapped,
     }
