@@ -3,7 +3,7 @@
 //! corridor: `cargo run --release --example dbscan_probe -- [room|corridor]`.
 //! Reports the best of `REPS` (default 7) repetitions, in ms per window, to
 //! see through a noisy machine. For a repeatable measure run it under
-//! `valgrind --tool=callgrind --toggle-collect='maght::cluster::dbscan*'`
+//! `valgrind --tool=callgrind --toggle-collect=maght::cluster::dbscan`
 //! with `REPS=1`: the instruction count then covers DBSCAN only.
 use maght::cluster::dbscan;
 use maght::fixtures::{random_transform, room};
