@@ -191,3 +191,203 @@ fn dbscan_joins_clusters_across_the_yaw_cut() {
     assert_eq!(c.n_clusters, 1);
     assert!(c.labels.iter().all(|&l| l == 0));
 }
+
+/// The labels of [`dbscan_points`] and of the oracle, compared label for
+/// label, with the point set in the message when they differ.
+fn assert_dbscan_exact(pts: &[[f32; 5]], eps: f64, min_pts: usize) -> Result<(), TestCaseError> {
+    let fast = dbscan_points(pts, eps, min_pts);
+    let slow = dbscan_brute_force(pts, eps, min_pts);
+    prop_assert_eq!(
+        &fast.core,
+        &slow.core,
+        "core; eps {} min_pts {}",
+        eps,
+        min_pts
+    );
+    prop_assert_eq!(
+        &fast.labels,
+        &slow.labels,
+        "labels; eps {} min_pts {}",
+        eps,
+        min_pts
+    );
+    prop_assert_eq!(fast.n_clusters, slow.n_clusters);
+    Ok(())
+}
+
+/// A vote at a place and yaw, embedded with r = 5.
+fn embedded(x: f32, y: f32, z: f32, yaw: f32) -> [f32; 5] {
+    let v = Vote {
+        x,
+        y,
+        z,
+        c: yaw.cos(),
+        s: yaw.sin(),
+    };
+    embed_all(&[v], 5.0)[0]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(192))]
+
+    /// Dense clusters far above `min_pts` (the dense-cell shortcut: all
+    /// core, one component, their pairs never enumerated), exact
+    /// duplicates, clusters touching each other and the yaw cut, with a
+    /// halo of points around them at about ε (border points, and points
+    /// that reach a dense cell through part of its box only).
+    #[test]
+    fn dbscan_dense_clusters_equal_brute_force(
+        centres in prop::collection::vec(
+            (-1.5..1.5f32, -1.5..1.5f32, -0.3..0.3f32, prop_oneof![-3.3..3.3f32, 3.0..3.3f32, -3.3..-3.0f32]),
+            1..4,
+        ),
+        sizes in prop::collection::vec(0usize..150, 4),
+        spread in prop_oneof![Just(0.0f32), 0.0..0.04f32, 0.0..0.3f32],
+        halo in prop::collection::vec((0usize..4, -1.0..1.0f32, -1.0..1.0f32, -0.5..0.5f32, -0.12..0.12f32), 0..80),
+        jitter in prop::collection::vec((-1.0..1.0f32, -1.0..1.0f32, -1.0..1.0f32, -1.0..1.0f32), 64),
+        min_pts in prop_oneof![1usize..4, 4usize..40],
+        eps in 0.2..0.8f64,
+    ) {
+        let mut pts = Vec::new();
+        let mut k = 0;
+        for (c, &(x, y, z, yaw)) in centres.iter().enumerate() {
+            for _ in 0..sizes[c] {
+                let j = jitter[k % jitter.len()];
+                k += 1;
+                let s = spread * eps as f32;
+                pts.push(embedded(x + s * j.0, y + s * j.1, z + s * j.2, yaw + s * j.3 / 5.0));
+            }
+        }
+        for &(c, dx, dy, dz, dyaw) in &halo {
+            let (x, y, z, yaw) = centres[c % centres.len()];
+            let e = eps as f32;
+            pts.push(embedded(x + e * dx, y + e * dy, z + e * dz, yaw + dyaw));
+        }
+        // Shuffle deterministically so that dense cells are not index runs.
+        let n = pts.len();
+        if n > 1 {
+            for i in 0..n {
+                pts.swap(i, (i * 7919 + 13) % n);
+            }
+        }
+        assert_dbscan_exact(&pts, eps, min_pts)?;
+    }
+
+    /// Points on a lattice of step ε/4 (with ε a power of two, so that the
+    /// steps are exact in f32), nudged by a few ulps or not: many pairs at
+    /// exactly ε and just over or under it, and many points on the
+    /// boundaries of the search cells and of the fine cells.
+    #[test]
+    fn dbscan_at_eps_and_cell_boundaries_equals_brute_force(
+        cells in prop::collection::vec((0i32..12, 0i32..12, 0i32..4, 0i32..8, 0i32..8, -2i32..3), 1..250),
+        dup in prop::collection::vec(0usize..250, 0..40),
+        eps_exp in -3i32..1,
+        min_pts in 1usize..10,
+        nudge in prop::bool::ANY,
+    ) {
+        let eps = 2f64.powi(eps_exp);
+        let step = (eps / 4.0) as f32;
+        let ulps = |v: f32, k: i32| if nudge && v != 0.0 { f32::from_bits((v.to_bits() as i32 + k) as u32) } else { v };
+        let mut pts: Vec<[f32; 5]> = cells
+            .iter()
+            .map(|&(x, y, z, c, s, k)| {
+                [ulps(x as f32 * step, k), y as f32 * step, z as f32 * step, c as f32 * step, ulps(s as f32 * step, -k)]
+            })
+            .collect();
+        for &d in &dup {
+            let p = pts[d % pts.len()];
+            pts.push(p);
+        }
+        assert_dbscan_exact(&pts, eps, min_pts)?;
+        // The same set far from the origin: the cell coordinates then come
+        // from large numbers.
+        let far: Vec<[f32; 5]> = pts.iter().map(|p| [p[0] + 4096.0, p[1] - 2048.0, p[2], p[3], p[4]]).collect();
+        assert_dbscan_exact(&far, eps, min_pts)?;
+    }
+
+    /// Votes spread over a window-sized area and yaw, as on a map: the
+    /// search grid's coarser cells (small sets over large areas) and the
+    /// fine ones, and the yaw cut.
+    #[test]
+    fn dbscan_window_like_votes_equal_brute_force(
+        spots in prop::collection::vec((-30.0..30.0f32, -30.0..30.0f32, -1.0..1.0f32, -3.2..3.2f32, 1usize..30), 1..40),
+        jitter in prop::collection::vec((-0.3..0.3f32, -0.3..0.3f32, -0.2..0.2f32, -0.08..0.08f32), 97),
+        min_pts in 2usize..12,
+        eps in 0.3..0.7f64,
+    ) {
+        let mut pts = Vec::new();
+        let mut k = 0;
+        for &(x, y, z, yaw, m) in &spots {
+            for _ in 0..m {
+                let j = jitter[k % jitter.len()];
+                k += 1;
+                pts.push(embedded(x + j.0, y + j.1, z + j.2, yaw + j.3));
+            }
+        }
+        assert_dbscan_exact(&pts, eps, min_pts)?;
+    }
+}
+
+/// One tight cluster of 1500 votes (most of them exact duplicates) with a
+/// sparse halo: the dense-cell path at scale.
+#[test]
+fn dbscan_large_dense_cluster_equals_brute_force() {
+    let mut pts = Vec::new();
+    for i in 0..1500 {
+        let f = (i % 7) as f32 * 0.002;
+        pts.push(embedded(1.0 + f, -2.0, 0.5, 3.1 - f));
+    }
+    for i in 0..200 {
+        let a = i as f32 * 0.0314;
+        let r = 0.3 + (i % 5) as f32 * 0.1;
+        pts.push(embedded(
+            1.0 + r * a.cos(),
+            -2.0 + r * a.sin(),
+            0.5,
+            3.1 + 0.02 * (i % 3) as f32,
+        ));
+    }
+    for min_pts in [1, 2, 8, 1500, 1501] {
+        let fast = dbscan_points(&pts, 0.5, min_pts);
+        assert_eq!(
+            fast,
+            dbscan_brute_force(&pts, 0.5, min_pts),
+            "min_pts {min_pts}"
+        );
+    }
+}
+
+/// Sets the cell argument does not cover (a NaN or infinite coordinate,
+/// ε² zero, subnormal or infinite) are searched whole, and agree with the
+/// oracle, which calls a NaN point nobody's neighbour, not even its own.
+#[test]
+fn dbscan_degenerate_inputs_equal_brute_force() {
+    let mut pts: Vec<[f32; 5]> = (0..40)
+        .map(|i| {
+            let f = i as f32;
+            [0.1 * (f % 6.0), 0.1 * (f / 6.0).floor(), 0.0, 5.0, 0.0]
+        })
+        .collect();
+    pts.push([f32::NAN, 0.0, 0.0, 5.0, 0.0]);
+    pts.push([0.0, f32::INFINITY, 0.0, 5.0, 0.0]);
+    pts.push([0.0, f32::INFINITY, 0.0, 5.0, 0.0]);
+    pts.push([f32::NEG_INFINITY, 0.0, 0.0, 5.0, 0.0]);
+    for &eps in &[0.25, 1e-30, 1e-20, 1e20, f64::NAN] {
+        for min_pts in [0, 1, 2, 5] {
+            let fast = dbscan_points(&pts, eps, min_pts);
+            assert_eq!(
+                fast,
+                dbscan_brute_force(&pts, eps, min_pts),
+                "eps {eps} min_pts {min_pts}"
+            );
+            let finite = &pts[..40];
+            let fast = dbscan_points(finite, eps, min_pts);
+            assert_eq!(
+                fast,
+                dbscan_brute_force(finite, eps, min_pts),
+                "finite, eps {eps} min_pts {min_pts}"
+            );
+        }
+    }
+    assert_eq!(dbscan_points(&[], 0.5, 8), dbscan_brute_force(&[], 0.5, 8));
+}
