@@ -5,6 +5,8 @@
 //! does not know: the exact headers, finite numbers, monotonic timestamps and
 //! error messages that name the file, the line and the field.
 
+pub mod import;
+pub mod kok2024;
 pub mod mag_csv;
 pub mod map_csv;
 pub mod results;
