@@ -13,6 +13,7 @@ pub mod fit;
 pub mod gp;
 mod grid;
 pub mod interp;
+pub mod kernel;
 pub mod survey;
 
 use nalgebra::Vector3;
