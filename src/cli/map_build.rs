@@ -60,6 +60,8 @@ pub struct BuildArgs {
     #[arg(long, default_value_t = 0)]
     pub jobs: usize,
     #[command(flatten)]
+    pub method: super::map_kernel::KernelArgs,
+    #[command(flatten)]
     pub gp: GpArgs,
     #[command(flatten)]
     pub fit: FitArgs,
@@ -184,6 +186,9 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
         recording.path_length(),
         start.elapsed().as_secs_f64()
     ));
+    if args.method.method == super::map_kernel::Method::Kernel {
+        return super::map_kernel::build(&args.method, args.lambda, samples, &args.out, ui, start);
+    }
     if args.fit.fit {
         let options = FitOptions {
             max_samples: args.fit.fit_samples,

@@ -8,8 +8,10 @@ mod campaign;
 mod common;
 mod demo;
 mod eval;
+mod import;
 mod locate;
 mod map_build;
+mod map_kernel;
 mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -52,6 +54,8 @@ enum Command {
     /// Score a results file against ground truth.
     #[command(allow_negative_numbers = true)]
     Eval(eval::EvalArgs),
+    /// Convert a public data set's recording into the file contract.
+    Import(import::ImportArgs),
     /// Magnetic map tools (build a map from a mapping recording).
     Map(map_build::MapArgs),
     /// Simulate a building: its map, a survey and a query recording with ground truth.
@@ -72,6 +76,7 @@ pub fn main() -> ExitCode {
         Command::Calibrate(args) => calibrate::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Campaign(args) => campaign::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Eval(args) => eval::run(args, &ui).map(|()| ExitCode::SUCCESS),
+        Command::Import(args) => import::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Align(args) => align::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Map(args) => map_build::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Simulate(args) => simulate::run(args, &ui).map(|()| ExitCode::SUCCESS),

@@ -1,0 +1,78 @@
+//! `maght map build --method kernel`: the kernel-regression map of
+//! `maght::map::kernel`, the simple baseline beside the default GP.
+
+use super::common::Ui;
+use anyhow::Result;
+use clap::{Args, ValueEnum};
+use maght::io::map_csv;
+use maght::map::kernel::{KernelParams, build_kernel_map};
+use maght::recording::PlacedSample;
+use std::path::Path;
+use std::time::Instant;
+
+/// How `map build` estimates the field at the lattice nodes.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// The reduced-rank GP on tiles (the paper's map).
+    Gp,
+    /// Nadaraya–Watson kernel regression (Gaussian kernel).
+    Kernel,
+}
+
+/// The method flag and the kernel method's parameters.
+#[derive(Args, Debug, Clone)]
+#[command(next_help_heading = "Method")]
+pub struct KernelArgs {
+    /// Field estimate at the nodes: the GP, or kernel regression (nodes
+    /// within --max-distance horizontally and --height-band vertically of a
+    /// sample; the GP flags do not apply).
+    #[arg(long, value_enum, default_value_t = Method::Gp)]
+    pub method: Method,
+    /// Kernel: Gaussian bandwidth h (m) [default: = lambda].
+    #[arg(long)]
+    pub bandwidth: Option<f64>,
+    /// Kernel: largest horizontal distance from a node to a sample (m)
+    /// [default: 1.5 × bandwidth].
+    #[arg(long)]
+    pub max_distance: Option<f64>,
+    /// Kernel: largest vertical distance from a node to that sample (m)
+    /// [default: lambda / 2].
+    #[arg(long)]
+    pub height_band: Option<f64>,
+}
+
+/// Builds and writes the kernel map of `samples` (in `w`).
+pub fn build(
+    args: &KernelArgs,
+    lambda: f64,
+    samples: &[PlacedSample],
+    out: &Path,
+    ui: &Ui,
+    start: Instant,
+) -> Result<()> {
+    let params = KernelParams {
+        bandwidth: args.bandwidth,
+        max_distance: args.max_distance,
+        height_band: args.height_band,
+        ..KernelParams::new(lambda)
+    };
+    params.validate()?;
+    let built = build_kernel_map(samples, &params)?;
+    if built.map.is_empty() {
+        anyhow::bail!(maght::Error::Param(
+            "the kernel map has no nodes: raise --max-distance or --height-band".into()
+        ));
+    }
+    map_csv::write_map(out, &built.map)?;
+    ui.info(format!(
+        "kernel map (h {} m, reach {} m, band {} m): kept {} of {} nodes; total {:.2} s; wrote {}",
+        params.bandwidth(),
+        params.max_distance(),
+        params.height_band(),
+        built.map.len(),
+        built.candidates,
+        start.elapsed().as_secs_f64(),
+        out.display()
+    ));
+    Ok(())
+}
