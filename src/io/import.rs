@@ -113,7 +113,7 @@ pub struct Imported {
 
 /// The random gravity transform `T_wa` of `seed`: see [`FRAME_REACH`].
 pub fn random_frame(seed: u64) -> GravityTransform {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6b6f_6b32_3032_34);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x006b_6f6b_3230_3234);
     GravityTransform::new(
         rng.random_range(-FRAME_REACH..FRAME_REACH),
         rng.random_range(-FRAME_REACH..FRAME_REACH),
