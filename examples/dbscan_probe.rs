@@ -6,10 +6,11 @@
 //! `valgrind --tool=callgrind --toggle-collect=maght::cluster::dbscan`
 //! with `REPS=1`: the instruction count then covers DBSCAN only.
 use maght::cluster::dbscan;
-use maght::fixtures::{random_transform, room};
 use maght::recording::Recording;
+use maght::sim::room::random_transform;
 use maght::sim::scene::SceneKind;
 use maght::sim::{SimOptions, simulate};
+use maght::testkit::room;
 use maght::{Localizer, Params};
 use nalgebra::UnitQuaternion;
 use std::path::Path;
@@ -53,7 +54,11 @@ fn main() {
         for v in &all {
             let c = std::hint::black_box(dbscan(v, &loc.dbscan_params()));
             clusters += c.n_clusters;
-            members += c.labels.iter().filter(|&&l| l != maght::cluster::NOISE).count();
+            members += c
+                .labels
+                .iter()
+                .filter(|&&l| l != maght::cluster::NOISE)
+                .count();
         }
         best = best.min(t.elapsed().as_secs_f64() * 1e3 / all.len() as f64);
     }

@@ -8,6 +8,8 @@
 //! error messages that name the file, the line and the field.
 
 pub mod dataset;
+pub mod import;
+pub mod kok2024;
 pub mod mag_csv;
 pub mod map_csv;
 pub mod results;

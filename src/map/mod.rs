@@ -13,6 +13,7 @@ pub mod fit;
 pub mod gp;
 mod grid;
 pub mod interp;
+pub mod kernel;
 
 use nalgebra::Vector3;
 
