@@ -686,9 +686,9 @@ impl Grid {
             let (ix, iy) = (d.cell as usize % self.nx, d.cell as usize / self.nx);
             for y in iy.saturating_sub(self.reach[1])..=(iy + self.reach[1]).min(self.ny - 1) {
                 let (a, b) = self.row_run(y, ix);
-                for m in a..b {
-                    if count[m] < min_pts {
-                        count[m] += self.dense_hits(d, &self.point(m), min_pts - count[m]);
+                for (m, c) in count.iter_mut().enumerate().take(b).skip(a) {
+                    if *c < min_pts {
+                        *c += self.dense_hits(d, &self.point(m), min_pts - *c);
                     }
                 }
             }
@@ -705,8 +705,8 @@ impl Grid {
             let (ix, iy) = (d.cell as usize % self.nx, d.cell as usize / self.nx);
             for y in iy.saturating_sub(self.reach[1])..=(iy + self.reach[1]).min(self.ny - 1) {
                 let (a, b) = self.row_run(y, ix);
-                for m in a..b {
-                    if core[m]
+                for (m, &is_core) in core.iter().enumerate().take(b).skip(a) {
+                    if is_core
                         && find(parent, v) != find(parent, m as u32)
                         && self.dense_hits(d, &self.point(m), 1) > 0
                     {
