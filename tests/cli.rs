@@ -128,6 +128,98 @@ fn locate_then_eval_on_the_contract_files() {
     );
 }
 
+/// Every row of a results file has every column of its header (read with
+/// a strict CSV reader), and the confidence columns are filled for every
+/// window whose votes formed a cluster, whatever the threshold.
+#[test]
+fn results_are_a_complete_rectangle() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = scenario(dir.path());
+    for threshold in ["0", "0.86", "1"] {
+        let out = dir.path().join(format!("results-{threshold}.csv"));
+        let o = locate(&files, &out, &["--min-confidence", threshold]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let mut reader = csv::ReaderBuilder::new()
+            .flexible(false)
+            .from_path(&out)
+            .unwrap();
+        let header = reader.headers().unwrap().clone();
+        let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+        let (status, cluster, score, confidence, coverage) = (
+            col("status"),
+            col("cluster_size"),
+            col("score"),
+            col("confidence"),
+            col("coverage"),
+        );
+        let (mut clusters, mut rejected) = (0, 0);
+        for record in reader.records() {
+            let r = record.expect("every row has the header's columns");
+            assert_eq!(r.len(), header.len());
+            let has_cluster = r[cluster].parse::<usize>().unwrap() > 0;
+            for c in [score, confidence, coverage] {
+                assert_eq!(
+                    !r[c].is_empty(),
+                    has_cluster,
+                    "threshold {threshold}: {r:?}"
+                );
+            }
+            if has_cluster {
+                clusters += 1;
+                let p: f64 = r[confidence].parse().unwrap();
+                assert!((0.0..=1.0).contains(&p));
+                let found = &r[status] == "found";
+                let kept = p >= threshold.parse::<f64>().unwrap();
+                assert_eq!(found, kept, "threshold {threshold}: {r:?}");
+                rejected += usize::from(!found);
+            } else {
+                assert_eq!(&r[status], "none");
+            }
+        }
+        assert!(clusters > 50, "{clusters} windows with a cluster");
+        if threshold == "1" {
+            assert!(rejected > 0);
+        }
+    }
+}
+
+/// λ follows the map: its metadata line, or its nodes when it has none;
+/// an explicit `--lambda` that contradicts the map is an error naming both.
+#[test]
+fn lambda_follows_the_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = scenario(dir.path());
+    let text = std::fs::read_to_string(&files.map).unwrap();
+    assert!(
+        text.starts_with("# maght-map lambda=0.5\n"),
+        "{}",
+        &text[..40]
+    );
+    let out = dir.path().join("r.csv");
+    let o = locate(&files, &out, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success() && stderr.contains("λ = 0.5 m (from its metadata line)"),
+        "{stderr}"
+    );
+    let o = locate(&files, &out, &["--lambda", "0.2", "-q"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--lambda 0.2 contradicts the map") && stderr.contains("0.5 m"),
+        "{stderr}"
+    );
+    // Without the metadata line (another tool's map): detected from the nodes.
+    let bare: String = text.lines().skip(1).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&files.map, bare).unwrap();
+    let o = locate(&files, &out, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success() && stderr.contains("λ = 0.5 m (detected from its nodes)"),
+        "{stderr}"
+    );
+}
+
 #[test]
 fn locate_is_deterministic_and_independent_of_jobs() {
     let dir = tempfile::tempdir().unwrap();

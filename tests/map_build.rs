@@ -510,9 +510,19 @@ fn cli_builds_a_deterministic_map_with_std_column() {
     run(&out2, "2");
     assert!(a == std::fs::read(&out2).unwrap(), "two runs differ");
     let text = String::from_utf8(a).unwrap();
-    assert!(text.starts_with("x,y,z,mx,my,mz,std\n"));
+    // The metadata line (the lattice step and how the map was built), then
+    // the contract's header.
+    let mut lines = text.lines();
+    let meta = lines.next().unwrap();
+    assert!(
+        meta.starts_with("# maght-map lambda=0.5 builder=gp sigma2_lin=650 "),
+        "{meta}"
+    );
+    assert_eq!(lines.next(), Some("x,y,z,mx,my,mz,std"));
     let map = map_csv::read_map(Path::new(&out1)).unwrap();
     assert!(map.len() > 100 && map.std.is_some());
+    assert_eq!(map.meta.lambda, Some(0.5));
+    assert!(map.meta.notes.contains(&("builder".into(), "gp".into())));
 }
 
 #[test]

@@ -56,6 +56,9 @@ pub fn merge(
         positions: Vec::with_capacity(a.map.len() + b.map.len()),
         fields: Vec::with_capacity(a.map.len() + b.map.len()),
         std: with_std.map(|_| Vec::with_capacity(a.map.len() + b.map.len())),
+        // The nominal node spacing of both maps (alignment needs one λ);
+        // B's nodes beyond A are not on A's lattice.
+        meta: a.map.meta.clone(),
     };
     for (i, (p, m)) in a.map.positions.iter().zip(&a.map.fields).enumerate() {
         let q = b_from_a.apply(*p);

@@ -249,6 +249,7 @@ impl PreparedMap {
                 .map(|(p, m)| self.interp.field(p).unwrap_or(*m))
                 .collect(),
             std: self.map.std.clone(),
+            meta: self.map.meta.clone(),
         }
     }
 

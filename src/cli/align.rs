@@ -209,19 +209,35 @@ struct AllPairsJson<'a> {
 /// Runs `maght align`.
 pub fn run(args: AlignArgs, ui: &Ui) -> Result<()> {
     set_jobs(args.jobs)?;
-    let params = args.params.params()?;
+    // Bad flags fail before any file is read.
+    args.params.params()?;
     let options = args.search.options()?;
     match (&args.maps, &args.map, &args.map_b) {
-        (Some(dir), _, _) => run_all_pairs(&args, dir, &params, &options, ui),
-        (None, Some(a), Some(b)) => run_pair(&args, a, b, &params, &options, ui),
+        (Some(dir), _, _) => run_all_pairs(&args, dir, &options, ui),
+        (None, Some(a), Some(b)) => run_pair(&args, a, b, &options, ui),
         // clap enforces --map with --map-b, or --maps.
         _ => anyhow::bail!("give --map and --map-b, or --maps"),
     }
 }
 
-fn read_prepared(path: &Path, params: &Params) -> Result<PreparedMap> {
-    let map = map_csv::read_map(path)?;
-    PreparedMap::new(map, params.lambda).with_context(|| path.display().to_string())
+/// The maps at `paths` and the parameters to align them with: λ is the
+/// first map's lattice step (or `--lambda`), and every map must share it.
+fn read_maps(args: &AlignArgs, paths: &[PathBuf], ui: &Ui) -> Result<(Vec<PreparedMap>, Params)> {
+    let maps: Vec<maght::MagneticMap> = paths
+        .iter()
+        .map(|p| map_csv::read_map(p))
+        .collect::<maght::Result<_>>()?;
+    let params = args.params.params_for_map(&maps[0], ui)?;
+    let prepared = maps
+        .into_iter()
+        .zip(paths)
+        .map(|(map, path)| {
+            maght::map::lattice::resolve_step(&map, Some(params.lambda), params.lambda)
+                .and_then(|_| PreparedMap::new(map, params.lambda))
+                .with_context(|| path.display().to_string())
+        })
+        .collect::<Result<_>>()?;
+    Ok((prepared, params))
 }
 
 fn pose_line(t: &GravityTransform, stamp: f64) -> StampedPose {
@@ -236,13 +252,15 @@ fn run_pair(
     args: &AlignArgs,
     path_a: &Path,
     path_b: &Path,
-    params: &Params,
     options: &AlignOptions,
     ui: &Ui,
 ) -> Result<()> {
     let start = Instant::now();
-    let a = read_prepared(path_a, params)?;
-    let b = read_prepared(path_b, params)?;
+    let (maps, params) = read_maps(args, &[path_a.to_path_buf(), path_b.to_path_buf()], ui)?;
+    let params = &params;
+    let [a, b]: [PreparedMap; 2] = maps
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("two maps were read"))?;
     let localizer = a.localizer(params)?;
     let backend = open_backend(args.backend, &localizer, ui)?;
     let windows = probes(&localizer, &b, options);
@@ -345,13 +363,7 @@ fn map_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-fn run_all_pairs(
-    args: &AlignArgs,
-    dir: &Path,
-    params: &Params,
-    options: &AlignOptions,
-    ui: &Ui,
-) -> Result<()> {
+fn run_all_pairs(args: &AlignArgs, dir: &Path, options: &AlignOptions, ui: &Ui) -> Result<()> {
     let start = Instant::now();
     let files = map_files(dir)?;
     let names: Vec<String> = files
@@ -379,10 +391,8 @@ fn run_all_pairs(
                 )
             })?,
     };
-    let maps: Vec<PreparedMap> = files
-        .iter()
-        .map(|f| read_prepared(f, params))
-        .collect::<Result<_>>()?;
+    let (maps, params) = read_maps(args, &files, ui)?;
+    let params = &params;
     let n = maps.len();
     ui.info(format!(
         "{n} maps in {}: {}",

@@ -58,10 +58,12 @@ impl Progress for Bar {
 /// some failed (they are listed in the summary), 2 for bad input as a whole.
 pub fn run(args: BatchArgs, ui: &Ui) -> Result<std::process::ExitCode> {
     set_jobs(args.jobs)?;
-    let params = args.params.params()?;
+    // Bad flags fail before any file is read.
+    args.params.params()?;
     let start = Instant::now();
     let entries = read_manifest(&args.manifest)?;
     let map = map_csv::read_map(&args.map)?;
+    let params = args.params.params_for_map(&map, ui)?;
     let localizer = Localizer::new(&map, &params)?;
     let backend = super::common::open_backend(args.backend, &localizer, ui)?;
     // An estimate of the number of windows, from the odometry alone, for the

@@ -43,9 +43,10 @@ impl Ui {
 #[derive(Args, Debug, Clone)]
 #[command(next_help_heading = "Algorithm parameters (paper defaults)")]
 pub struct ParamArgs {
-    /// Map lattice step and input down-sampling step λ (m).
-    #[arg(long, default_value_t = Params::default().lambda)]
-    pub lambda: f64,
+    /// Map lattice step and input down-sampling step λ (m) [default: the
+    /// map's (its metadata line, or detected from its nodes), else 0.5].
+    #[arg(long)]
+    pub lambda: Option<f64>,
     /// r, metres per radian of yaw in the vote distance.
     #[arg(long, default_value_t = Params::default().yaw_scale)]
     pub yaw_scale: f64,
@@ -168,10 +169,25 @@ pub enum Switch {
 }
 
 impl ParamArgs {
-    /// The validated parameters.
+    /// The validated parameters for localizing in `map`: λ is the map's
+    /// lattice step (an explicit `--lambda` that contradicts it is an
+    /// error); what was chosen is said on stderr.
+    pub fn params_for_map(&self, map: &maght::MagneticMap, ui: &Ui) -> Result<Params> {
+        let (lambda, why) =
+            maght::map::lattice::resolve_step(map, self.lambda, Params::default().lambda)?;
+        ui.info(why);
+        self.with_lambda(lambda)
+    }
+
+    /// The validated parameters where no map fixes λ (simulated buildings,
+    /// benchmarks): `--lambda`, or the paper's 0.5.
     pub fn params(&self) -> Result<Params> {
+        self.with_lambda(self.lambda.unwrap_or(Params::default().lambda))
+    }
+
+    fn with_lambda(&self, lambda: f64) -> Result<Params> {
         let p = Params {
-            lambda: self.lambda,
+            lambda,
             yaw_scale: self.yaw_scale,
             eps: self.eps,
             min_pts: self.min_pts,

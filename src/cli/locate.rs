@@ -56,13 +56,14 @@ pub struct LocateArgs {
 /// Runs `maght locate`.
 pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     set_jobs(args.jobs)?;
-    let params = args.params.params()?;
+    // Bad flags fail before any file is read.
+    args.params.params()?;
     if args.method == Method::Pf {
-        // Bad filter flags fail before any file is read.
         args.pf.params()?;
     }
     let start = Instant::now();
     let map = map_csv::read_map(&args.map)?;
+    let params = args.params.params_for_map(&map, ui)?;
     let odometry = tum::read_tum(&args.odometry)?;
     let mag = mag_csv::read_mag(&args.mag)?;
     let body_from_mag = args.body_from_mag.unwrap_or_else(UnitQuaternion::identity);

@@ -1,12 +1,26 @@
 //! The magnetic map CSV: header `x,y,z,mx,my,mz` (an optional `std` column
 //! may follow), one lattice node per line, all in the map frame `w`.
+//!
+//! Maps maght writes start with a metadata line before the header (the
+//! contract allows `#` lines there):
+//!
+//! ```text
+//! # maght-map lambda=0.2 builder=kernel bandwidth=0.2
+//! x,y,z,mx,my,mz,std
+//! ```
+//!
+//! `lambda` is the lattice step; the other `key=value` pairs record how the
+//! map was made. Other `#` lines are comments.
 
 use super::{TableFormat, read_table, write_err};
 use crate::error::{Error, Result};
-use crate::map::MagneticMap;
+use crate::map::{MagneticMap, MapMeta};
 use nalgebra::Vector3;
-use std::io::Write;
+use std::io::{BufRead, Write};
 use std::path::Path;
+
+/// What starts a metadata line.
+const META_PREFIX: &str = "# maght-map";
 
 const COLUMNS: &[&str] = &["x", "y", "z", "mx", "my", "mz"];
 const OPTIONAL: &[&str] = &["std"];
@@ -18,8 +32,9 @@ pub fn read_map(path: &Path) -> Result<MagneticMap> {
         header: Some(COLUMNS),
         columns: COLUMNS,
         optional: OPTIONAL,
-        comments: false,
+        comments: true,
     };
+    let meta = read_meta(path)?;
     let (rows, optional) = read_table(path, &format)?;
     if rows.is_empty() {
         return Err(Error::input(
@@ -27,7 +42,10 @@ pub fn read_map(path: &Path) -> Result<MagneticMap> {
             "the map has no nodes (only a header line)",
         ));
     }
-    let mut map = MagneticMap::default();
+    let mut map = MagneticMap {
+        meta,
+        ..MagneticMap::default()
+    };
     let mut std = Vec::new();
     for row in rows {
         let v = &row.values;
@@ -55,7 +73,61 @@ pub fn write_map(path: &Path, map: &MagneticMap) -> Result<()> {
     super::write_atomic(path, |w| write_map_to(w, map).map_err(write_err(path)))
 }
 
+/// The metadata of the `#` lines before the header (empty without one).
+fn read_meta(path: &Path) -> Result<MapMeta> {
+    let reader = std::io::BufReader::new(super::open(path)?);
+    let mut meta = MapMeta::default();
+    for (i, line) in reader.lines().enumerate() {
+        let line_no = i as u64 + 1;
+        let Ok(line) = line else {
+            // Unreadable text is reported, with its line, by the table reader.
+            break;
+        };
+        let line = line.trim_start_matches('\u{feff}');
+        if !line.starts_with('#') {
+            break;
+        }
+        let Some(rest) = line.strip_prefix(META_PREFIX) else {
+            continue;
+        };
+        for pair in rest.split_whitespace() {
+            let Some((key, value)) = pair.split_once('=') else {
+                return Err(Error::parse(
+                    path,
+                    line_no,
+                    format!("metadata '{pair}' is not key=value"),
+                ));
+            };
+            if key == "lambda" {
+                let l = super::parse_number(path, line_no, "lambda", value)?;
+                if l <= 0.0 {
+                    return Err(Error::parse(
+                        path,
+                        line_no,
+                        format!("metadata 'lambda': {value} is not a positive step"),
+                    ));
+                }
+                meta.lambda = Some(l);
+            } else {
+                meta.notes.push((key.to_string(), value.to_string()));
+            }
+        }
+    }
+    Ok(meta)
+}
+
 fn write_map_to(w: &mut dyn Write, map: &MagneticMap) -> std::io::Result<()> {
+    let meta = &map.meta;
+    if meta.lambda.is_some() || !meta.notes.is_empty() {
+        write!(w, "{META_PREFIX}")?;
+        if let Some(l) = meta.lambda {
+            write!(w, " lambda={l}")?;
+        }
+        for (k, v) in &meta.notes {
+            write!(w, " {k}={v}")?;
+        }
+        writeln!(w)?;
+    }
     match &map.std {
         Some(_) => writeln!(w, "x,y,z,mx,my,mz,std")?,
         None => writeln!(w, "x,y,z,mx,my,mz")?,

@@ -65,19 +65,33 @@ pub fn write_header(w: &mut dyn Write) -> std::io::Result<()> {
     writeln!(w, "{},{}", REQUIRED.join(","), EXTRA.join(","))
 }
 
-/// Writes one result line. Numbers have fixed decimals (µm, µrad) so that
-/// the same result always prints the same text.
+/// Writes one result line, with every column of the header: the pose only
+/// when found, the confidence columns whenever the window had a cluster
+/// (also when it was rejected), empty fields otherwise. Numbers have fixed
+/// decimals (µm, µrad) so that the same result always prints the same text.
 pub fn write_row(w: &mut dyn Write, r: &WindowResult) -> std::io::Result<()> {
     write!(w, "{},{},{},", r.window, r.t_start, r.t_end)?;
     match &r.pose {
         Some(p) => write!(w, "found,{:.6},{:.6},{:.6},{:.6}", p.x, p.y, p.z, p.yaw)?,
         None => write!(w, "none,,,,")?,
     }
-    writeln!(
+    write!(
         w,
         ",{},{},{},{}",
         r.samples, r.votes, r.cluster_size, r.runner_up
-    )
+    )?;
+    match &r.confidence {
+        Some(c) => writeln!(
+            w,
+            ",{:.4},{:.6},{:.4},{:.4},{:.4}",
+            c.score,
+            c.probability,
+            c.features.inlier_fraction,
+            c.features.residual_rms,
+            c.features.coverage
+        ),
+        None => writeln!(w, ",,,,,"),
+    }
 }
 
 /// Reads a results CSV (extra columns are ignored).

@@ -436,7 +436,18 @@ pub fn build_map(
         }
     }
     let predicted = nodes.len();
-    let mut map = MagneticMap::default();
+    let h = &params.hyper;
+    let mut map = MagneticMap {
+        meta: super::MapMeta::lattice(params.lambda)
+            .with("builder", "gp")
+            .with_number("sigma2_lin", h.sigma2_lin)
+            .with_number("sigma2_se", h.sigma2_se)
+            .with_number("l2", h.l2)
+            .with_number("sigma2_noise", h.sigma2_noise)
+            .with("basis", params.basis)
+            .with_number("max_std", params.max_std),
+        ..MagneticMap::default()
+    };
     let mut std = Vec::new();
     for (_, (p, (m, s, w))) in nodes {
         let s = s / w;

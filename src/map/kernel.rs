@@ -292,7 +292,14 @@ pub fn build_kernel_map(samples: &[PlacedSample], params: &KernelParams) -> Resu
             regression.estimate_from(x, &idx).map(|e| (*x, e))
         })
         .collect();
-    let mut map = MagneticMap::default();
+    let mut map = MagneticMap {
+        meta: super::MapMeta::lattice(params.lambda)
+            .with("builder", "kernel")
+            .with_number("bandwidth", params.bandwidth())
+            .with_number("max_distance", params.max_distance())
+            .with_number("height_band", params.height_band()),
+        ..MagneticMap::default()
+    };
     let mut std = Vec::new();
     for (p, e) in kept.into_iter().flatten() {
         map.positions.push(p);

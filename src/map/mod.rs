@@ -14,6 +14,7 @@ pub mod gp;
 mod grid;
 pub mod interp;
 pub mod kernel;
+pub mod lattice;
 
 use nalgebra::Vector3;
 
@@ -27,6 +28,44 @@ pub struct MagneticMap {
     /// Optional posterior standard deviation of the field at each node (µT),
     /// written by `maght map build`.
     pub std: Option<Vec<f64>>,
+    /// What the map's metadata line says of how it was made (maps maght
+    /// writes carry one; maps from other tools do not).
+    pub meta: MapMeta,
+}
+
+/// A map's metadata: the lattice step and how the map was built, as the
+/// `# maght-map key=value ...` line before the CSV header holds it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MapMeta {
+    /// The lattice step λ of the nodes (m), when the map says it.
+    pub lambda: Option<f64>,
+    /// Anything else the map's maker recorded (builder, hyperparameters), in
+    /// order.
+    pub notes: Vec<(String, String)>,
+}
+
+impl MapMeta {
+    /// Metadata saying the lattice step only.
+    pub fn lattice(lambda: f64) -> Self {
+        Self {
+            lambda: Some(lambda),
+            notes: Vec::new(),
+        }
+    }
+
+    /// Adds a note (`key=value`; neither may contain spaces, the key no `=`).
+    pub fn with(mut self, key: &str, value: impl ToString) -> Self {
+        self.notes.push((key.to_string(), value.to_string()));
+        self
+    }
+
+    /// Adds a numeric note, printed with at most nine decimals
+    /// (`0.30000000000000004` reads `0.3`).
+    pub fn with_number(self, key: &str, value: f64) -> Self {
+        let text = format!("{value:.9}");
+        let text = text.trim_end_matches('0').trim_end_matches('.');
+        self.with(key, text)
+    }
 }
 
 impl MagneticMap {
@@ -37,6 +76,7 @@ impl MagneticMap {
             positions,
             fields,
             std: None,
+            meta: MapMeta::default(),
         }
     }
 
@@ -70,6 +110,7 @@ impl MagneticMap {
                 .std
                 .as_ref()
                 .map(|s| idx.iter().map(|&i| s[i]).collect()),
+            meta: self.meta.clone(),
         }
     }
 }

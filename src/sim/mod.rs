@@ -439,7 +439,10 @@ fn make_map(scene: &Scene, mapped: &[u32], options: &SimOptions) -> Result<Surve
         .map(|(p, b)| b + smooth.at(p) + normal3(&mut noise_rng, options.map_noise_white))
         .collect();
     Ok(SurveyedMap {
-        map: MagneticMap::new(nodes, map_fields),
+        map: MagneticMap {
+            meta: crate::map::MapMeta::lattice(options.lambda).with("builder", "sim"),
+            ..MagneticMap::new(nodes, map_fields)
+        },
         places,
         fields,
     })

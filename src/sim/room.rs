@@ -57,7 +57,10 @@ pub fn lattice_map(field: &DipoleField, size: f64, z: (f64, f64), lambda: f64) -
         lambda,
     );
     let fields = nodes.iter().map(|p| field.field_at(p)).collect();
-    MagneticMap::new(nodes, fields)
+    MagneticMap {
+        meta: crate::map::MapMeta::lattice(lambda),
+        ..MagneticMap::new(nodes, fields)
+    }
 }
 
 /// A smooth closed walk at about 1.2 m/s, 1.2 m above the floor, inside
