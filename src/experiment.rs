@@ -84,6 +84,10 @@ pub struct Trial {
     pub mode: Mode,
     /// Query duration (s); `None` for the scene's default.
     pub duration: Option<f64>,
+    /// Map lattice step (m); `None` for the scene's default.
+    pub lambda: Option<f64>,
+    /// Magnetometer rate (Hz); `None` for the simulator's default.
+    pub rate: Option<f64>,
 }
 
 impl Trial {
@@ -93,6 +97,12 @@ impl Trial {
         let mut options = SimOptions::new(self.scene, self.seed);
         options.mode = self.mode;
         options.duration = self.duration;
+        if let Some(lambda) = self.lambda {
+            options.lambda = lambda;
+        }
+        if let Some(rate) = self.rate {
+            options.rate = rate;
+        }
         options.mapping = false;
         simulate(&options)
     }
@@ -181,6 +191,11 @@ pub fn localize(
     method: Method,
     params: &Params,
 ) -> Result<(Vec<WindowResult>, f64)> {
+    // The lattice step follows the map, as on the command line.
+    let params = &Params {
+        lambda: sim.map.meta.lambda.unwrap_or(params.lambda),
+        ..*params
+    };
     let recording = Recording::new(
         &sim.query.odometry,
         &sim.query.mag,
@@ -527,8 +542,8 @@ pub fn write_figures(
 /// features and whether it is correct.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Labelled {
-    /// The trial it comes from.
-    pub trial: Trial,
+    /// Window index in its recording.
+    pub window: usize,
     /// Window length (m).
     pub length: f64,
     /// The features.
@@ -539,35 +554,87 @@ pub struct Labelled {
     pub inside: bool,
 }
 
-/// Every window of the trial at `length`, localized with rejection off:
-/// the windows with a cluster, labelled, and the number of windows (and of
-/// windows inside the map) for recall and false-positive rates.
-pub fn labelled_windows(
-    trial: &Trial,
-    sim: &Simulation,
+/// The labelled windows of one recording, with its counts of evaluated
+/// windows and of windows inside the map (for recall and false-positive
+/// rates).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LabelledRecording {
+    /// The windows that had a cluster, labelled.
+    pub windows: Vec<Labelled>,
+    /// Windows with ground truth.
+    pub evaluated: usize,
+    /// Windows inside the map.
+    pub inside: usize,
+}
+
+/// Every window of a recording with ground truth, localized against `map`
+/// with rejection off (`params.min_confidence` is ignored), the lattice step
+/// following the map, and scored by
+/// [`crate::eval`]'s contract (correct: within 1 m and 12°).
+pub fn label_recording(
+    map: &crate::map::MagneticMap,
+    odometry: &crate::trajectory::Trajectory,
+    mag: &[crate::recording::MagSample],
+    ground_truth: &crate::trajectory::Trajectory,
+    body_from_mag: &UnitQuaternion<f64>,
     params: &Params,
-    length: f64,
-) -> Result<(Vec<Labelled>, usize, usize)> {
+) -> Result<LabelledRecording> {
+    let (lambda, _) = crate::map::lattice::resolve_step(map, None, params.lambda)?;
     let p = Params {
-        length,
+        lambda,
         min_confidence: 0.0,
         ..*params
     };
-    let (results, _) = localize(sim, Method::Maght, &p)?;
-    let (report, evals) = score(sim, &results, Method::Maght);
-    let labelled = results
+    let recording = Recording::new(
+        odometry,
+        mag,
+        body_from_mag,
+        p.lambda,
+        Path::new("labelled recording"),
+    )?;
+    let localizer = Localizer::new(map, &p)?;
+    let results = localizer.locate_recording(&recording)?;
+    let rows: Vec<ResultRow> = results.iter().map(ResultRow::from).collect();
+    let (report, evals) = evaluate(
+        &rows,
+        odometry,
+        ground_truth,
+        Some(map),
+        &EvalOptions::default(),
+    );
+    let windows = results
         .iter()
         .zip(&evals)
         .filter(|(_, e)| e.has_truth)
         .filter_map(|(r, e)| {
             r.confidence.map(|c| Labelled {
-                trial: *trial,
-                length,
+                window: r.window,
+                length: p.length,
                 features: c.features,
                 correct: e.correct,
                 inside: e.inside,
             })
         })
         .collect();
-    Ok((labelled, report.evaluated, report.inside))
+    Ok(LabelledRecording {
+        windows,
+        evaluated: report.evaluated,
+        inside: report.inside,
+    })
+}
+
+/// [`label_recording`] on a simulated trial's query at window `length`.
+pub fn labelled_windows(
+    sim: &Simulation,
+    params: &Params,
+    length: f64,
+) -> Result<LabelledRecording> {
+    label_recording(
+        &sim.map,
+        &sim.query.odometry,
+        &sim.query.mag,
+        &sim.query.ground_truth,
+        &UnitQuaternion::identity(),
+        &Params { length, ..*params },
+    )
 }

@@ -7,11 +7,12 @@ use crate::recording::WindowSpec;
 use crate::validate::{fraction, non_negative, positive};
 use serde::{Deserialize, Serialize};
 
-/// The operating point of the rejection rule, chosen by `maght calibrate`:
-/// the lowest threshold at which every simulated scene has at most 0.5 %
-/// false positives on unmapped floors and at least 0.95 precision in mapped
-/// areas (see EXPERIMENTS.md).
-pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.86;
+/// The operating point of the rejection rule, chosen by `maght calibrate`
+/// with the built-in model: the lowest threshold at which every simulated
+/// scene and window length it was fitted on has at most 0.5 % false
+/// positives on unmapped floors and at least 0.95 precision in mapped areas
+/// (see EXPERIMENTS.md, section 8).
+pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.72;
 
 /// MagHT parameters. Every field is a flag of `maght locate`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -599,7 +599,9 @@ fn scene(kind: SceneKind) -> &'static Scene {
     let cell = match kind {
         SceneKind::Atrium => &ATRIUM,
         SceneKind::Corridor => &CORRIDOR,
-        SceneKind::Offices => unreachable!("the tests use the atrium and the corridor"),
+        SceneKind::Offices | SceneKind::Lab => {
+            unreachable!("the tests use the atrium and the corridor")
+        }
     };
     cell.get_or_init(|| Scene::build(kind, 1))
 }

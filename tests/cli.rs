@@ -169,8 +169,12 @@ fn results_are_a_complete_rectangle() {
                 let p: f64 = r[confidence].parse().unwrap();
                 assert!((0.0..=1.0).contains(&p));
                 let found = &r[status] == "found";
-                let kept = p >= threshold.parse::<f64>().unwrap();
-                assert_eq!(found, kept, "threshold {threshold}: {r:?}");
+                // The file holds the probability to 6 decimals: at the
+                // threshold itself the rounding decides nothing.
+                let t = threshold.parse::<f64>().unwrap();
+                if (p - t).abs() > 1e-6 {
+                    assert_eq!(found, p >= t, "threshold {threshold}: {r:?}");
+                }
                 rejected += usize::from(!found);
             } else {
                 assert_eq!(&r[status], "none");

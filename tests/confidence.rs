@@ -172,3 +172,46 @@ fn both_backends_decide_alike() {
         }
     }
 }
+
+/// The built-in model transfers to conditions unlike the buildings it was
+/// mostly fitted on: the robot lab (λ = 0.1 m, 0.3 m sensor height, steep
+/// field, 6 m windows) on a seed it was not fitted on, at 50 Hz, which it
+/// never saw. With the defaults it keeps at least 0.9 of the windows that
+/// `--min-confidence 0` gets right, and what it reports is right.
+#[test]
+fn the_default_decision_transfers_to_the_lab() {
+    use maght::experiment::{Trial, labelled_windows};
+    use maght::sim::scene::{Mode, SceneKind};
+    let trial = Trial {
+        scene: SceneKind::Lab,
+        seed: 4,
+        mode: Mode::Normal,
+        duration: None,
+        lambda: None,
+        rate: Some(50.0),
+    };
+    let sim = trial.simulate().unwrap();
+    let params = Params::default();
+    let model = params.confidence_model;
+    for length in [6.0, 12.0] {
+        let l = labelled_windows(&sim, &params, length).unwrap();
+        let right = l.windows.iter().filter(|w| w.correct).count();
+        let kept: Vec<_> = l
+            .windows
+            .iter()
+            .filter(|w| model.probability(&w.features) >= params.min_confidence)
+            .collect();
+        let kept_right = kept.iter().filter(|w| w.correct).count();
+        eprintln!(
+            "lab {length} m: {} windows, {right} right at min-confidence 0, {} kept, {kept_right} right",
+            l.evaluated,
+            kept.len()
+        );
+        assert!(right > 0, "{length} m: nothing found at all");
+        assert!(
+            kept_right as f64 >= 0.9 * right as f64,
+            "{length} m: kept {kept_right} of {right}"
+        );
+        assert!(kept_right as f64 >= 0.95 * kept.len() as f64);
+    }
+}

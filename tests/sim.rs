@@ -655,7 +655,7 @@ fn the_command_line_writes_a_recording_that_locates() {
 fn scenes_are_found_by_name() {
     assert!(Scene::by_name("corridor", 1).is_ok());
     let err = Scene::by_name("mall", 1).unwrap_err().to_string();
-    assert!(err.contains("corridor, atrium or offices"), "{err}");
+    assert!(err.contains("corridor, atrium, offices or lab"), "{err}");
 }
 
 /// Horizontal distances (m) from the query walk (2 Hz) to the survey walk
@@ -701,4 +701,54 @@ fn surveys_pass_close_to_where_the_query_walks() {
     let corridor = query_to_survey(SceneKind::Corridor);
     let p90 = percentile(corridor, 0.9);
     assert!(p90 < 0.16, "corridor: query p90 {p90:.2} m from the survey");
+}
+
+/// The lab is what the robot recordings look like: a 6 × 6 m room mapped at
+/// one height at λ = 0.1 m, a field that varies steeply (per-axis σ of
+/// several µT across the room), a slow robot sampled at 100 Hz.
+#[test]
+fn the_lab_is_a_small_steep_room_mapped_at_one_height() {
+    use maght::sim::{SimOptions, simulate};
+    let sim = simulate(&SimOptions::new(SceneKind::Lab, 1)).unwrap();
+    assert_eq!(sim.map.meta.lambda, Some(0.1));
+    let fields = &sim.map.fields;
+    let (lo, hi) = sim.map.bounds().unwrap();
+    assert!(hi.x - lo.x < 6.0 && hi.y - lo.y < 6.0, "{lo} {hi}");
+    assert!(
+        hi.z - lo.z <= 0.1 + 1e-9,
+        "one height: {} to {}",
+        lo.z,
+        hi.z
+    );
+    let n = fields.len() as f64;
+    let mean = fields.iter().sum::<Vector3<f64>>() / n;
+    for axis in 0..3 {
+        let var = fields
+            .iter()
+            .map(|b| (b[axis] - mean[axis]).powi(2))
+            .sum::<f64>()
+            / n;
+        assert!(
+            (4.0..20.0).contains(&var.sqrt()),
+            "axis {axis}: σ {}",
+            var.sqrt()
+        );
+    }
+    let q = &sim.query;
+    let poses = &q.ground_truth.poses;
+    let path: f64 = poses
+        .windows(2)
+        .map(|w| (w[1].position - w[0].position).norm())
+        .sum();
+    let speed = path / (poses[poses.len() - 1].t - poses[0].t);
+    assert!((0.2..0.6).contains(&speed), "robot speed {speed} m/s");
+    let rate = q.mag.len() as f64 / (poses[poses.len() - 1].t - poses[0].t);
+    assert!((rate - 100.0).abs() < 2.0, "{rate} Hz");
+    let (z0, z1) = poses.iter().fold((f64::MAX, f64::MIN), |(a, b), p| {
+        (a.min(p.position.z), b.max(p.position.z))
+    });
+    assert!(
+        z1 - z0 < 0.05 && (z0 - 0.3).abs() < 0.1,
+        "heights {z0}..{z1}"
+    );
 }

@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use maght::confidence::ConfidenceModel;
 use maght::confidence::calibration::{Calibration, Goals, Group, GroupReport, ReliabilityBin};
-use maght::experiment::{Labelled, Trial, labelled_windows};
+use maght::experiment::{Labelled, LabelledRecording, Trial, label_recording, labelled_windows};
 use maght::plot::{Scale, Series, line_chart};
 use maght::sim::scene::{Mode, SceneKind};
 use serde::Serialize;
@@ -40,6 +40,22 @@ pub struct CalibrateArgs {
     /// Window lengths (m).
     #[arg(long, value_delimiter = ',', default_value = "12")]
     pub lengths: Vec<f64>,
+    /// Map lattice steps (m) the buildings are simulated with [default: each
+    /// scene's own: 0.5, the lab 0.1].
+    #[arg(long, value_delimiter = ',')]
+    pub lambdas: Vec<f64>,
+    /// Magnetometer rates (Hz) the buildings are simulated with.
+    #[arg(long, value_delimiter = ',', default_value = "100")]
+    pub rates: Vec<f64>,
+    /// Recordings with ground truth to fit on as well: folders holding
+    /// `map.csv`, `odo.tum`, `mag.csv` and `gt.tum` (as `maght simulate` and
+    /// `maght import` write them).
+    #[arg(long, value_delimiter = ',')]
+    pub fit_dirs: Vec<PathBuf>,
+    /// Recordings with ground truth (folders as for `--fit-dirs`) that the
+    /// model is checked on only: the transfer to data it has not seen.
+    #[arg(long, value_delimiter = ',')]
+    pub check_dirs: Vec<PathBuf>,
     /// Query duration (s) [default: the scene's].
     #[arg(long)]
     pub duration: Option<f64>,
@@ -71,6 +87,18 @@ struct Labels {
     windows: Vec<Labelled>,
 }
 
+/// A recording folder's name in the reports: its last two components
+/// (`kok2024/eight`).
+fn recording_name(dir: &std::path::Path) -> String {
+    let parts: Vec<String> = dir
+        .components()
+        .rev()
+        .take(2)
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect();
+    parts.into_iter().rev().collect::<Vec<_>>().join("/")
+}
+
 /// The name a mode is known by on the command line and in the reports.
 fn mode_name(mode: Mode) -> String {
     format!("{mode:?}").to_lowercase()
@@ -81,7 +109,47 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
     set_jobs(args.jobs)?;
     let params = args.params.params()?;
     let mut groups: Vec<Labels> = Vec::new();
+    let mut add =
+        |name: String, mode: &str, unmapped: bool, held_out: bool, l: LabelledRecording| {
+            ui.info(format!(
+                "{name} {mode}{}: {} windows, {} inside, {} with a cluster, {} correct",
+                if held_out { " (held out)" } else { "" },
+                l.evaluated,
+                l.inside,
+                l.windows.len(),
+                l.windows.iter().filter(|w| w.correct).count()
+            ));
+            let pairs = l.windows.iter().map(|w| (w.features, w.correct));
+            match groups.iter_mut().find(|g| {
+                g.group.scene == name && g.group.mode == mode && g.group.held_out == held_out
+            }) {
+                Some(g) => {
+                    g.group.windows += l.evaluated;
+                    g.group.inside += l.inside;
+                    g.group.labelled.extend(pairs);
+                    g.windows.extend(l.windows);
+                }
+                None => groups.push(Labels {
+                    group: Group {
+                        scene: name,
+                        mode: mode.to_string(),
+                        unmapped,
+                        held_out,
+                        windows: l.evaluated,
+                        inside: l.inside,
+                        labelled: pairs.collect(),
+                    },
+                    windows: l.windows,
+                }),
+            }
+        };
+    let many = args.lambdas.len() > 1 || args.rates.len() > 1 || args.lengths.len() > 1;
     for &scene in &args.scene {
+        let lambdas = if args.lambdas.is_empty() {
+            vec![scene.default_lambda()]
+        } else {
+            args.lambdas.clone()
+        };
         for &mode in &args.modes {
             for (&seed, test) in args
                 .seeds
@@ -89,49 +157,65 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
                 .map(|s| (s, false))
                 .chain(args.test_seeds.iter().map(|s| (s, true)))
             {
-                let trial = Trial {
-                    scene,
-                    seed,
-                    mode,
-                    duration: args.duration,
-                };
-                let sim = trial.simulate()?;
-                for &length in &args.lengths {
-                    let (labelled, windows, inside) =
-                        labelled_windows(&trial, &sim, &params, length)?;
-                    ui.info(format!(
-                        "{} {:?} seed {seed} {length} m: {windows} windows, {inside} inside, {} with a cluster, {} correct",
-                        scene.name(),
-                        mode,
-                        labelled.len(),
-                        labelled.iter().filter(|l| l.correct).count()
-                    ));
-                    let (name, kind) = (scene.name().to_string(), mode_name(mode));
-                    let pairs = labelled.iter().map(|l| (l.features, l.correct));
-                    match groups.iter_mut().find(|g| {
-                        g.group.scene == name && g.group.mode == kind && g.group.held_out == test
-                    }) {
-                        Some(g) => {
-                            g.group.windows += windows;
-                            g.group.inside += inside;
-                            g.group.labelled.extend(pairs);
-                            g.windows.extend(labelled);
+                for &lambda in &lambdas {
+                    for &rate in &args.rates {
+                        let trial = Trial {
+                            scene,
+                            seed,
+                            mode,
+                            duration: args.duration,
+                            lambda: Some(lambda),
+                            rate: Some(rate),
+                        };
+                        let sim = trial.simulate()?;
+                        for &length in &args.lengths {
+                            // One group per condition when conditions vary, so
+                            // that the report shows where the model transfers.
+                            let name = if many {
+                                format!("{} λ{lambda} {length}m {rate}Hz", scene.name())
+                            } else {
+                                scene.name().to_string()
+                            };
+                            let labelled = labelled_windows(&sim, &params, length)?;
+                            add(
+                                name,
+                                &mode_name(mode),
+                                mode == Mode::Unmapped,
+                                test,
+                                labelled,
+                            );
                         }
-                        None => groups.push(Labels {
-                            group: Group {
-                                scene: name,
-                                mode: kind,
-                                unmapped: mode == Mode::Unmapped,
-                                held_out: test,
-                                windows,
-                                inside,
-                                labelled: pairs.collect(),
-                            },
-                            windows: labelled,
-                        }),
                     }
                 }
             }
+        }
+    }
+    for (dir, held_out) in args
+        .fit_dirs
+        .iter()
+        .map(|d| (d, false))
+        .chain(args.check_dirs.iter().map(|d| (d, true)))
+    {
+        let map = maght::io::map_csv::read_map(&dir.join("map.csv"))?;
+        let odometry = maght::io::tum::read_tum(&dir.join("odo.tum"))?;
+        let mag = maght::io::mag_csv::read_mag(&dir.join("mag.csv"))?;
+        let truth = maght::io::tum::read_tum(&dir.join("gt.tum"))?;
+        let name = recording_name(dir);
+        for &length in &args.lengths {
+            let labelled = label_recording(
+                &map,
+                &odometry,
+                &mag,
+                &truth,
+                &nalgebra::UnitQuaternion::identity(),
+                &maght::params::Params { length, ..params },
+            )?;
+            let name = if many {
+                format!("{name} {length}m")
+            } else {
+                name.clone()
+            };
+            add(name, "real", false, held_out, labelled);
         }
     }
     let all: Vec<Group> = groups.iter().map(|g| g.group.clone()).collect();
@@ -154,16 +238,16 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
     let csv_path = args.out.join("windows.csv");
     maght::io::write_atomic(&csv_path, |w| {
         let io = |e| maght::Error::io(&csv_path, e);
-        writeln!(w, "scene,mode,seed,held_out,length,correct,inside,probability,inlier_fraction,residual_rms,coverage,cluster_per_sample,runner_up_ratio,log_votes_per_sample,agreement,variation").map_err(io)?;
+        writeln!(w, "group,mode,window,held_out,length,correct,inside,probability,inlier_fraction,residual_rms,coverage,cluster_per_sample,runner_up_ratio,log_votes_per_sample,agreement,variation,vote_share,relative_inliers").map_err(io)?;
         for g in &groups {
             for l in &g.windows {
                 let f = &l.features;
                 writeln!(
                     w,
-                    "{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+                    "{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
                     g.group.scene,
                     g.group.mode,
-                    l.trial.seed,
+                    l.window,
                     g.group.held_out,
                     l.length,
                     l.correct,
@@ -176,7 +260,9 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
                     f.runner_up_ratio,
                     f.log_votes_per_sample,
                     f.agreement,
-                    f.variation
+                    f.variation,
+                    f.vote_share,
+                    f.relative_inliers
                 )
                 .map_err(io)?;
             }

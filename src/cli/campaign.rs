@@ -56,6 +56,8 @@ pub fn run(args: CampaignArgs, ui: &Ui) -> Result<()> {
                 seed,
                 mode: args.mode,
                 duration: args.duration,
+                lambda: None,
+                rate: None,
             };
             let t = Instant::now();
             let sim = trial.simulate()?;

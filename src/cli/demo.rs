@@ -55,6 +55,8 @@ pub fn run(args: DemoArgs, ui: &Ui) -> Result<()> {
         seed: args.seed,
         mode: Mode::Normal,
         duration: Some(args.duration),
+        lambda: None,
+        rate: None,
     };
     ui.info(format!(
         "simulating the corridor building (3 floors, staircases) and a {:.0} s walk ...",
@@ -147,6 +149,8 @@ pub fn run(args: DemoArgs, ui: &Ui) -> Result<()> {
             scene: SceneKind::Atrium,
             mode: Mode::Normal,
             duration: Some(150.0),
+            lambda: None,
+            rate: None,
             ..trial
         }
         .simulate()?;

@@ -26,7 +26,7 @@ pub struct SimulateArgs {
     /// changed after mapping.
     #[arg(long, value_enum, default_value_t = Mode::Normal)]
     pub mode: Mode,
-    /// Query duration (s) [default: corridor 900, atrium 210, offices 420].
+    /// Query duration (s) [default: corridor 900, atrium 210, offices 420, lab 240].
     #[arg(long)]
     pub duration: Option<f64>,
     /// Magnetometer rate (Hz).
@@ -35,9 +35,9 @@ pub struct SimulateArgs {
     /// Odometry and ground-truth pose rate (Hz).
     #[arg(long, default_value_t = 30.0)]
     pub odometry_rate: f64,
-    /// Map lattice step λ (m).
-    #[arg(long, default_value_t = 0.5)]
-    pub lambda: f64,
+    /// Map lattice step λ (m) [default: 0.5; lab 0.1].
+    #[arg(long)]
+    pub lambda: Option<f64>,
     /// Skip the survey walk (mapping/gt.tum, mapping/mag.csv).
     #[arg(long)]
     pub no_mapping: bool,
@@ -107,7 +107,7 @@ pub fn run(args: SimulateArgs, ui: &Ui) -> Result<()> {
         duration: args.duration,
         rate: args.rate,
         odometry_rate: args.odometry_rate,
-        lambda: args.lambda,
+        lambda: args.lambda.unwrap_or(args.scene.default_lambda()),
         map_noise_smooth: n.map_noise,
         map_noise_white: n.map_white_noise,
         map_position_error: n.map_position_error,

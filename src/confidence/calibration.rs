@@ -341,10 +341,10 @@ mod tests {
 
     #[test]
     fn logistic_fit_recovers_a_known_model() {
-        // Windows whose correctness depends on the inlier fraction only.
+        // Windows whose correctness depends on the relative inliers only.
         let truth = ConfidenceModel {
             bias: -5.0,
-            weights: [0.0, 0.0, 10.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            weights: [0.0, 0.0, 10.0, 0.0, 0.0, 0.0],
         };
         use rand::{RngExt, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
@@ -352,7 +352,7 @@ mod tests {
         for i in 0..4000 {
             let u: f64 = rng.random();
             let f = Features {
-                inlier_fraction: (i % 100) as f64 / 100.0,
+                relative_inliers: (i % 100) as f64 / 100.0,
                 coverage: 1.0,
                 ..Features::default()
             };

@@ -32,7 +32,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 /// Number of model inputs.
-pub const INPUTS: usize = 8;
+pub const INPUTS: usize = 6;
 
 /// A measurement agrees with the map when its field residual is below this (µT).
 pub const INLIER_UT: f64 = 3.0;
@@ -64,7 +64,21 @@ pub struct Features {
     /// from window to window while a coincidence of votes does not. Set by
     /// the decision step; 0 for a window judged alone.
     pub agreement: f64,
+    /// Fraction of the window's votes in the selected cluster.
+    #[serde(default)]
+    pub vote_share: f64,
+    /// Fraction of measurements whose field residual at the pose is below
+    /// [`INLIER_REL`] times [`variation`](Self::variation): agreement
+    /// measured against how much the field varies, not in µT, so that it
+    /// means the same for a steep lab field and a quiet hall, a phone and a
+    /// fluxgate.
+    #[serde(default)]
+    pub relative_inliers: f64,
 }
+
+/// A residual below this fraction of the window's field variation counts
+/// for [`Features::relative_inliers`].
+pub const INLIER_REL: f64 = 0.3;
 
 /// Neighbouring windows compared on each side.
 pub const NEIGHBOURS: usize = 3;
@@ -85,7 +99,15 @@ impl Features {
         runner_up: usize,
     ) -> Features {
         let n = points.len().max(1) as f64;
-        let (mut inside, mut inliers, mut sq) = (0usize, 0usize, 0.0);
+        let mean = points.iter().map(|(_, m)| m).sum::<Vector3<f64>>() / n;
+        let variation = (points
+            .iter()
+            .map(|(_, m)| (m - mean).norm_squared())
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        let relative = INLIER_REL * variation;
+        let (mut inside, mut inliers, mut rel, mut sq) = (0usize, 0usize, 0usize, 0.0);
         for (p, m) in points {
             if let Some(b) = interp.field(&map_from_centred.apply(*p)) {
                 let r = (b - map_from_centred.rotate(*m)).norm();
@@ -94,16 +116,18 @@ impl Features {
                 if r <= INLIER_UT {
                     inliers += 1;
                 }
+                if r <= relative {
+                    rel += 1;
+                }
             }
         }
-        let mean = points.iter().map(|(_, m)| m).sum::<Vector3<f64>>() / n;
-        let variation = (points
-            .iter()
-            .map(|(_, m)| (m - mean).norm_squared())
-            .sum::<f64>()
-            / n)
-            .sqrt();
         Features {
+            vote_share: if votes > 0 {
+                cluster as f64 / votes as f64
+            } else {
+                0.0
+            },
+            relative_inliers: rel as f64 / n,
             variation,
             inlier_fraction: inliers as f64 / n,
             residual_rms: if inside > 0 {
@@ -123,19 +147,26 @@ impl Features {
         }
     }
 
-    /// The model's inputs: the features, clamped and scaled to order one so
-    /// that one outlying window cannot dominate a fit.
+    /// The model's inputs: the features that mean the same whatever the
+    /// lattice step, window length, sampling rate, sensor or site,
+    /// clamped and scaled to order one so that one outlying window cannot
+    /// dominate a fit. Fields are compared with the window's own field
+    /// variation, never in µT; votes per measurement, never in total (the
+    /// total grows with the map). [`residual_rms`](Features::residual_rms),
+    /// [`inlier_fraction`](Features::inlier_fraction),
+    /// [`vote_share`](Features::vote_share) and
+    /// [`log_votes_per_sample`](Features::log_votes_per_sample) are reported
+    /// but not used: each depends on the sensor or the map's size, and the
+    /// model fitted on them did not transfer (EXPERIMENTS.md, section 8).
     pub fn inputs(&self) -> [f64; INPUTS] {
-        let rms = self.residual_rms.max(0.5);
+        let rms = self.residual_rms.max(0.1);
         [
             self.agreement,
-            (self.variation.max(0.5) / rms).ln().clamp(-3.0, 5.0) / 2.0,
-            self.inlier_fraction,
-            self.residual_rms.min(20.0) / 10.0,
+            (self.variation.max(0.1) / rms).ln().clamp(-3.0, 5.0) / 2.0,
+            self.relative_inliers,
             self.coverage,
             self.cluster_per_sample.min(40.0) / 10.0,
             self.runner_up_ratio.min(1.0),
-            self.log_votes_per_sample.clamp(-5.0, 10.0) / 5.0,
         ]
     }
 }
@@ -151,13 +182,16 @@ pub struct ConfidenceModel {
 }
 
 impl Default for ConfidenceModel {
-    /// The built-in model, fitted by `maght calibrate` (defaults: corridor,
-    /// atrium and offices in normal, unmapped and changed modes, seeds 1–2,
-    /// 12 m windows; checked on seed 3). See EXPERIMENTS.md.
+    /// The built-in model, fitted by `maght calibrate --scene
+    /// corridor,atrium,offices,lab --lengths 6,12` (the buildings at
+    /// λ = 0.5, the robot lab at λ = 0.1; normal, unmapped and changed
+    /// modes; seeds 1–2) and checked on seed 3 and on the real walks of
+    /// `tests/data/kok2024`, which it never saw. See EXPERIMENTS.md,
+    /// section 8, and `docs/results/calibration/`.
     fn default() -> Self {
         Self {
-            bias: -8.816,
-            weights: [2.928, 6.128, 5.123, -0.861, 1.030, 0.125, -1.556, 2.277],
+            bias: -7.963,
+            weights: [4.415, 7.176, 4.494, 2.417, -2.192, -1.407],
         }
     }
 }

@@ -10,8 +10,8 @@
 //!
 //! Stacked storeys overlap in plan; a point in space belongs to an area when
 //! it lies above the area's rectangle at a height above its ground within the
-//! band a walker's head can be in ([`HEAD_BAND`]), which tells the storeys
-//! apart.
+//! band a walker's head can be in ([`HEAD_BAND`], or a robot's sensor:
+//! [`Building::sensor_band`]), which tells the storeys apart.
 
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -183,6 +183,9 @@ pub struct Building {
     pub areas: Vec<Area>,
     /// Obstacles.
     pub obstacles: Vec<Obstacle>,
+    /// Heights above the ground (m) at which the sensor can be:
+    /// [`HEAD_BAND`] for people, lower for a robot.
+    pub sensor_band: (f64, f64),
 }
 
 impl Building {
@@ -194,6 +197,7 @@ impl Building {
             storey_height,
             areas: Vec::new(),
             obstacles: Vec::new(),
+            sensor_band: HEAD_BAND,
         }
     }
 
@@ -208,7 +212,7 @@ impl Building {
     }
 
     /// The area containing the sensor position `p`: above its rectangle, at
-    /// a height above its ground within [`HEAD_BAND`].
+    /// a height above its ground within [`Building::sensor_band`].
     pub fn area_at(&self, p: &Vector3<f64>) -> Option<&Area> {
         self.areas.iter().find(|a| self.holds(a, p.x, p.y, p.z))
     }
@@ -218,7 +222,7 @@ impl Building {
             return false;
         }
         let h = z - a.ground.height(x, y);
-        (HEAD_BAND.0..=HEAD_BAND.1).contains(&h)
+        (self.sensor_band.0..=self.sensor_band.1).contains(&h)
     }
 
     /// Whether a walker whose sensor is at `p` stands in free space with at
@@ -246,7 +250,7 @@ impl Building {
         if !probes.iter().all(|(dx, dy)| inside(p.x + dx, p.y + dy)) {
             return false;
         }
-        let feet = p.z - HEAD_BAND.1;
+        let feet = p.z - self.sensor_band.1;
         !self
             .obstacles
             .iter()
@@ -339,6 +343,7 @@ mod tests {
         Building {
             floors: vec![0.0],
             storey_height: 3.0,
+            sensor_band: crate::sim::building::HEAD_BAND,
             areas: vec![
                 Area {
                     kind: AreaKind::Room,

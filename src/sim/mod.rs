@@ -110,7 +110,8 @@ pub struct SimOptions {
 
 impl SimOptions {
     /// The defaults for `scene` and `seed`: normal mode, default duration,
-    /// magnetometer at 100 Hz, poses at 30 Hz, λ = 0.5, survey included.
+    /// magnetometer at 100 Hz, poses at 30 Hz, the scene's
+    /// [`default_lambda`](SceneKind::default_lambda), survey included.
     pub fn new(scene: SceneKind, seed: u64) -> Self {
         Self {
             scene,
@@ -119,7 +120,7 @@ impl SimOptions {
             duration: None,
             rate: 100.0,
             odometry_rate: 30.0,
-            lambda: 0.5,
+            lambda: scene.default_lambda(),
             map_noise_smooth: 0.5,
             map_noise_white: 0.3,
             map_position_error: 0.08,
@@ -555,7 +556,10 @@ pub fn simulate(options: &SimOptions) -> Result<Simulation> {
             nodes: map.len(),
             lambda: options.lambda,
             lattice_origin: [0.0; 3],
-            height_band: [scene::MAP_BAND.0, scene::MAP_BAND.1],
+            height_band: {
+                let (lo, hi) = scene.map_band(options.lambda);
+                [lo, hi]
+            },
             inset: scene::MAP_INSET,
             bounds_min: lo.into(),
             bounds_max: hi.into(),

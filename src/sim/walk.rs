@@ -88,6 +88,36 @@ impl WalkStyle {
         }
     }
 
+    /// A wheeled robot driving with its magnetometer at `height`: slow,
+    /// level, no head motion, short stops.
+    pub(crate) fn robot_query(height: f64) -> Self {
+        Self {
+            speed: (0.3, 0.5),
+            sensor_height: (height, height),
+            height_sweep: 0.0,
+            lateral_sigma: 0.05,
+            weave: 0.0,
+            weave_period: 1.0,
+            stop_every: 20.0,
+            stop_duration: (1.0, 3.0),
+            head_sigma: (1f64.to_radians(), 0.5f64.to_radians(), 0.5f64.to_radians()),
+            glance_every: 0.0,
+            glance: (0.0, 0.0),
+            clearance: 0.25,
+        }
+    }
+
+    /// The same robot on its coverage run (the survey): steady, no stops.
+    pub(crate) fn robot_survey(height: f64) -> Self {
+        Self {
+            speed: (0.3, 0.35),
+            lateral_sigma: 0.02,
+            stop_every: 0.0,
+            stop_duration: (0.0, 0.0),
+            ..Self::robot_query(height)
+        }
+    }
+
     /// A surveyor mapping the building: steadier, weaving across corridors
     /// and sweeping the sensor height so that a map builder sees the field's
     /// variation over the walkway's width and the map's height band.
@@ -579,6 +609,7 @@ mod tests {
         Building {
             floors: vec![0.0],
             storey_height: 3.0,
+            sensor_band: crate::sim::building::HEAD_BAND,
             areas: vec![
                 Area {
                     kind: AreaKind::Corridor,

@@ -3,9 +3,10 @@
 
 use super::nav::NavGraph;
 use super::sources::*;
-use super::{Layout, QueryPlan, SurveyPlan, Zones};
+use super::{Layout, MAP_BAND, QueryPlan, SurveyPlan, Zones};
 use crate::sim::building::{AreaKind, Building, Obstacle, Rect};
 use crate::sim::random::uniform;
+use crate::sim::walk::WalkStyle;
 use nalgebra::Vector3;
 use rand::RngExt;
 
@@ -241,6 +242,8 @@ pub(super) fn build(s: &mut Sources) -> Layout {
     let query = QueryPlan::OpenHall {
         zone: 0,
         region: Rect::new(1.5, 1.5, 38.5, 28.5),
+        legs: (6.0, 25.0),
+        clearance: 1.0,
     };
     Layout {
         building: b,
@@ -249,5 +252,8 @@ pub(super) fn build(s: &mut Sources) -> Layout {
         query,
         normal,
         unmapped,
+        band: MAP_BAND,
+        survey_style: WalkStyle::survey(),
+        query_style: WalkStyle::query(),
     }
 }

@@ -82,6 +82,7 @@
 
 mod atrium;
 mod corridor;
+mod lab;
 mod nav;
 mod offices;
 mod sources;
@@ -122,11 +123,18 @@ pub enum SceneKind {
     Atrium,
     /// Two floors of offices along a corridor.
     Offices,
+    /// A 6 × 6 m robot lab mapped at one sensor height (0.3 m), λ = 0.1.
+    Lab,
 }
 
 impl SceneKind {
     /// All scenes.
-    pub const ALL: [SceneKind; 3] = [SceneKind::Corridor, SceneKind::Atrium, SceneKind::Offices];
+    pub const ALL: [SceneKind; 4] = [
+        SceneKind::Corridor,
+        SceneKind::Atrium,
+        SceneKind::Offices,
+        SceneKind::Lab,
+    ];
 
     /// The scene's name, as on the command line.
     pub fn name(&self) -> &'static str {
@@ -134,6 +142,7 @@ impl SceneKind {
             SceneKind::Corridor => "corridor",
             SceneKind::Atrium => "atrium",
             SceneKind::Offices => "offices",
+            SceneKind::Lab => "lab",
         }
     }
 
@@ -143,6 +152,17 @@ impl SceneKind {
             SceneKind::Corridor => 900.0,
             SceneKind::Atrium => 210.0,
             SceneKind::Offices => 420.0,
+            SceneKind::Lab => 240.0,
+        }
+    }
+
+    /// The lattice step (m) the scene is mapped with by default: the
+    /// buildings' 0.5 m, the lab's 0.1 m (its field varies too fast for
+    /// more).
+    pub fn default_lambda(&self) -> f64 {
+        match self {
+            SceneKind::Lab => 0.1,
+            _ => 0.5,
         }
     }
 }
@@ -157,7 +177,7 @@ impl FromStr for SceneKind {
             .ok_or_else(|| {
                 Error::param(
                     "scene",
-                    format!("'{s}' is unknown: expected corridor, atrium or offices"),
+                    format!("'{s}' is unknown: expected corridor, atrium, offices or lab"),
                 )
             })
     }
@@ -226,6 +246,11 @@ struct Layout {
     query: QueryPlan,
     normal: Zones,
     unmapped: Zones,
+    /// The heights above the ground that the map covers.
+    band: (f64, f64),
+    /// How the survey and the query walk.
+    survey_style: WalkStyle,
+    query_style: WalkStyle,
 }
 
 /// How the survey covers the mapped zones.
@@ -249,6 +274,10 @@ enum QueryPlan {
         zone: u32,
         /// Where the legs' ends may be.
         region: Rect,
+        /// Range of the legs' lengths (m).
+        legs: (f64, f64),
+        /// Clearance (m) the legs keep to obstacles.
+        clearance: f64,
     },
 }
 
@@ -272,6 +301,9 @@ pub struct Scene {
     query: QueryPlan,
     normal: Zones,
     unmapped: Zones,
+    band: (f64, f64),
+    survey_style: WalkStyle,
+    query_style: WalkStyle,
 }
 
 impl Scene {
@@ -285,10 +317,14 @@ impl Scene {
             query,
             normal,
             unmapped,
+            band,
+            survey_style,
+            query_style,
         } = match kind {
             SceneKind::Corridor => corridor::build(&mut s),
             SceneKind::Atrium => atrium::build(&mut s),
             SceneKind::Offices => offices::build(&mut s),
+            SceneKind::Lab => lab::build(&mut s),
         };
         let field = SourceField::new(
             Vector3::from(EARTH_FIELD),
@@ -308,6 +344,9 @@ impl Scene {
             query,
             normal,
             unmapped,
+            band,
+            survey_style,
+            query_style,
         }
     }
 
@@ -325,9 +364,21 @@ impl Scene {
     }
 
     /// The map nodes of `zones` on the BCO lattice of step `lambda` (origin
-    /// (0, 0, 0)), over the heights [`MAP_BAND`] above the ground.
+    /// (0, 0, 0)), over the scene's [`height band`](Self::map_band) above
+    /// the ground.
     pub fn map_nodes(&self, zones: &[u32], lambda: f64) -> Vec<Vector3<f64>> {
-        self.building.map_nodes(zones, lambda, MAP_BAND, MAP_INSET)
+        self.building
+            .map_nodes(zones, lambda, self.map_band(lambda), MAP_INSET)
+    }
+
+    /// The heights above the ground (m) that a map of step `lambda` covers:
+    /// [`MAP_BAND`] in the buildings; in the lab, the robot's one sensor
+    /// height, widened to ± λ/2 so that every lattice column has a node
+    /// there.
+    pub fn map_band(&self, lambda: f64) -> (f64, f64) {
+        let (lo, hi) = self.band;
+        let half = ((lambda - (hi - lo)) / 2.0).max(0.0);
+        (lo - half, hi + half)
     }
 
     /// The field after the `changed` mode's edits: about 40 % of the movable
@@ -408,7 +459,7 @@ impl Scene {
             }
             SurveyPlan::Route(r) => r.clone(),
         };
-        let mut style = WalkStyle::survey();
+        let mut style = self.survey_style;
         if matches!(self.survey, SurveyPlan::Route(_)) {
             // A lawnmower's lanes already cover the hall evenly; weaving
             // would open gaps of up to twice its amplitude between them.
@@ -428,15 +479,20 @@ impl Scene {
         // Long enough for the duration at the fastest pace.
         let length = duration * 1.6 + 30.0;
         let route = match self.query {
-            QueryPlan::OpenHall { zone, region } if zones.contains(&zone) => {
-                nav::open_hall_route(&self.building, region, length, &mut r)
+            QueryPlan::OpenHall {
+                zone,
+                region,
+                legs,
+                clearance,
+            } if zones.contains(&zone) => {
+                nav::open_hall_route(&self.building, region, legs, clearance, length, &mut r)
             }
             _ => self.graph.random_route(zones, length, &mut r),
         };
         walk::plan(
             &self.building,
             &route,
-            &WalkStyle::query(),
+            &self.query_style,
             &mut r,
             Some(duration),
         )

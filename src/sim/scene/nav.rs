@@ -161,15 +161,18 @@ impl NavGraph {
     }
 }
 
-/// Random straight legs through an open hall, each 6–25 m long, at 30–90°
-/// to the x axis (the survey lanes), keeping 1 m from columns and walls.
+/// Random straight legs through an open hall, each `legs` m long (a range),
+/// at 30–90° to the x axis (the survey lanes), keeping `clearance` m from
+/// columns and walls.
 pub(super) fn open_hall_route(
     building: &Building,
     region: Rect,
+    legs: (f64, f64),
+    clearance: f64,
     length: f64,
     rng: &mut ChaCha8Rng,
 ) -> Vec<Vector3<f64>> {
-    let free = |x: f64, y: f64| building.is_free(&Vector3::new(x, y, 1.6), 1.0);
+    let free = |x: f64, y: f64| building.is_free(&Vector3::new(x, y, 1.6), clearance);
     let clear = |a: &Vector3<f64>, b: &Vector3<f64>| {
         let n = ((b - a).norm() / 0.25).ceil() as usize;
         (0..=n).all(|i| {
@@ -199,7 +202,7 @@ pub(super) fn open_hall_route(
         } else {
             uniform(rng, -PI, PI)
         };
-        let l = uniform(rng, 6.0, 25.0);
+        let l = uniform(rng, legs.0, legs.1);
         let next = at + Vector3::new(a.cos(), a.sin(), 0.0) * l;
         if region.contains(next.x, next.y) && clear(&at, &next) {
             total += l;

@@ -3,9 +3,10 @@
 
 use super::nav::NavGraph;
 use super::sources::*;
-use super::{Layout, QueryPlan, SurveyPlan, Zones};
+use super::{Layout, MAP_BAND, QueryPlan, SurveyPlan, Zones};
 use crate::sim::building::{AreaKind, Building, Obstacle, Rect};
 use crate::sim::random::uniform;
+use crate::sim::walk::WalkStyle;
 use nalgebra::Vector3;
 
 pub(super) fn build(s: &mut Sources) -> Layout {
@@ -203,5 +204,8 @@ pub(super) fn build(s: &mut Sources) -> Layout {
         query: QueryPlan::Graph,
         normal,
         unmapped,
+        band: MAP_BAND,
+        survey_style: WalkStyle::survey(),
+        query_style: WalkStyle::query(),
     }
 }
