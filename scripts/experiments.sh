@@ -32,9 +32,17 @@ if [[ $part == all || $part == modes ]]; then
             $M campaign --scene $scene --mode $mode --seeds 1,2,3 --lengths 12 --methods maght-plain,maght --out $R/modes/$scene-$mode
         done
     done
+    # The robot lab (λ 0.1 follows its map) at the robot recordings' 6 m windows.
+    for mode in normal unmapped changed; do
+        $M campaign --scene lab --mode $mode --seeds 1,2,3 --lengths 6,12 --stride 0.5 --methods maght-plain,maght --out $R/modes/lab-$mode
+    done
 fi
 if [[ $part == all || $part == calibrate ]]; then
-    $M calibrate --out $R/calibration
+    # The built-in model: buildings and lab fitted on seeds 1-2, checked on
+    # seed 3 and on the real walks it never sees (EXPERIMENTS.md section 8).
+    K=tests/data/kok2024
+    $M calibrate --scene corridor,atrium,offices,lab --lengths 6,12 \
+        --check-dirs $K/eight,$K/square,$K/library --out $R/calibration
 fi
 if [[ $part == all || $part == gp ]]; then
     # MagHT on a map built by the reduced-rank GP from the survey walk, against

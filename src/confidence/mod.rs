@@ -11,14 +11,22 @@
 //!   large the runner-up is relative to it, how many votes were cast;
 //! - the field at the final pose: the fraction of measurements whose 3-D
 //!   field (rotated by the estimated yaw) agrees with the map's field model
-//!   within [`INLIER_UT`], the RMS of those residuals, and the fraction of
+//!   within [`INLIER_REL`] of the window's own field variation, the ratio
+//!   of that variation to the RMS of the residuals, and the fraction of
 //!   measurements that land on the map at all.
+//!
+//! Every model input is scale-free ([`Features::inputs`]): fields are
+//! compared with the window's own variation, votes are counted per
+//! measurement, so the same model holds for a 0.1 m lab lattice sampled
+//! at 100 Hz and a 0.5 m building lattice at 10 Hz, a phone and a fluxgate
+//! (EXPERIMENTS.md, section 8, measures that transfer).
 //!
 //! A logistic model turns them into the probability that the window is
 //! correct (translation error below 1 m and yaw error below 12°). Its
 //! coefficients, [`ConfidenceModel::default`], were fitted by
-//! `maght calibrate` on simulated buildings (all scenes, normal, unmapped
-//! and changed modes) and checked on held-out seeds; see EXPERIMENTS.md.
+//! `maght calibrate` on the simulated buildings and the robot lab (normal,
+//! unmapped and changed modes, 6 and 12 m windows) and checked on held-out
+//! seeds and on real walks; see EXPERIMENTS.md.
 //! Windows below `--min-confidence` are reported as `none`; the decision
 //! itself, which also needs the neighbouring windows, is the localizer's
 //! last step ([`localizer::decision`](crate::localizer::decision)).
@@ -34,7 +42,8 @@ use serde::{Deserialize, Serialize};
 /// Number of model inputs.
 pub const INPUTS: usize = 6;
 
-/// A measurement agrees with the map when its field residual is below this (µT).
+/// The absolute inlier threshold of [`Features::inlier_fraction`] (µT),
+/// reported for people reading results; the model uses the relative one.
 pub const INLIER_UT: f64 = 3.0;
 
 /// The features of one found window.
