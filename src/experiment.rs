@@ -192,10 +192,7 @@ pub fn localize(
     params: &Params,
 ) -> Result<(Vec<WindowResult>, f64)> {
     // The lattice step follows the map, as on the command line.
-    let params = &Params {
-        lambda: sim.map.meta.lambda.unwrap_or(params.lambda),
-        ..*params
-    };
+    let params = &params.with_lattice(sim.map.meta.lambda.unwrap_or(params.lambda));
     let recording = Recording::new(
         &sim.query.odometry,
         &sim.query.mag,
@@ -581,9 +578,8 @@ pub fn label_recording(
 ) -> Result<LabelledRecording> {
     let (lambda, _) = crate::map::lattice::resolve_step(map, None, params.lambda)?;
     let p = Params {
-        lambda,
         min_confidence: 0.0,
-        ..*params
+        ..params.with_lattice(lambda)
     };
     let recording = Recording::new(
         odometry,

@@ -19,7 +19,8 @@ pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.72;
 pub struct Params {
     /// Map lattice step and input down-sampling step λ (m). Paper: 0.5.
     pub lambda: f64,
-    /// r: metres per radian of yaw in the vote distance. Paper: 5.0.
+    /// r: metres per radian of yaw in the vote distance. Paper: 5.0 at
+    /// λ = 0.5; [`Params::with_lattice`] keeps r/λ (see there).
     pub yaw_scale: f64,
     /// DBSCAN radius ε in the R⁵ vote space; `None` means `= lambda` (paper).
     pub eps: Option<f64>,
@@ -66,7 +67,28 @@ impl Default for Params {
     }
 }
 
+/// The paper's yaw scale per metre of lattice step (r / λ = 5 / 0.5): the
+/// DBSCAN ball of radius ε = λ then spans ε / r = 0.1 rad (5.7°) of yaw
+/// whatever λ.
+pub const YAW_SCALE_PER_LAMBDA: f64 = 10.0;
+
 impl Params {
+    /// These parameters for a map of lattice step `lambda`: `lambda` set,
+    /// and the yaw scale r moved with it so that r / λ stays what it was
+    /// (the paper's 10 per metre by default). The vote distance mixes
+    /// metres and radians; with ε = λ and a fixed r, a 0.1 m lattice
+    /// would accept votes only within ε / r = 1.1° of yaw, tighter than an
+    /// odometry's heading drift over a window, and the right cluster falls
+    /// apart (simulated lab, 6 m windows: recall 0.13 with r = 5, 0.89
+    /// with r = 1; EXPERIMENTS.md, section 8).
+    pub fn with_lattice(&self, lambda: f64) -> Params {
+        Params {
+            lambda,
+            yaw_scale: self.yaw_scale * lambda / self.lambda,
+            ..*self
+        }
+    }
+
     /// The DBSCAN radius actually used (`eps`, or `lambda` when unset).
     pub fn eps(&self) -> f64 {
         self.eps.unwrap_or(self.lambda)

@@ -47,9 +47,10 @@ pub struct ParamArgs {
     /// map's (its metadata line, or detected from its nodes), else 0.5].
     #[arg(long)]
     pub lambda: Option<f64>,
-    /// r, metres per radian of yaw in the vote distance.
-    #[arg(long, default_value_t = Params::default().yaw_scale)]
-    pub yaw_scale: f64,
+    /// r, metres per radian of yaw in the vote distance [default: 10 λ,
+    /// the paper's 5 at λ = 0.5].
+    #[arg(long)]
+    pub yaw_scale: Option<f64>,
     /// DBSCAN radius in the vote space [default: = lambda].
     #[arg(long)]
     pub eps: Option<f64>,
@@ -188,7 +189,9 @@ impl ParamArgs {
     fn with_lambda(&self, lambda: f64) -> Result<Params> {
         let p = Params {
             lambda,
-            yaw_scale: self.yaw_scale,
+            yaw_scale: self
+                .yaw_scale
+                .unwrap_or(maght::params::YAW_SCALE_PER_LAMBDA * lambda),
             eps: self.eps,
             min_pts: self.min_pts,
             alpha: self.alpha,
