@@ -44,6 +44,7 @@ pub mod gpu;
 pub mod io;
 pub mod layout;
 pub mod localizer;
+pub mod mag_bias;
 pub mod map;
 pub mod params;
 pub mod pf;
