@@ -347,6 +347,8 @@ impl fmt::Display for Insufficient {
 }
 
 /// What [`estimate`] found.
+// One outcome per recording: boxing the estimate would only add noise.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum BiasOutcome {
     /// An estimate.
@@ -1207,6 +1209,27 @@ mod tests {
         eprintln!("level: err {:.3?} {:?}", err.as_slice(), e.soft_iron);
         assert!(matches!(e.soft_iron, SoftIron::NotSupported { .. }));
         assert!(err.x.abs() < 0.5 && err.y.abs() < 0.5, "{err:?}");
+    }
+
+    #[test]
+    fn a_constant_added_to_the_samples_moves_the_offset_by_its_observed_part() {
+        let b = Vector3::new(4.0, -6.0, 9.0);
+        let (odo, mag) = recording(11, b, Matrix3::identity(), 60.0, 0.0);
+        let c = Vector3::new(-13.0, 7.0, 20.0);
+        let shifted: Vec<MagSample> = mag
+            .iter()
+            .map(|m| MagSample {
+                t: m.t,
+                field: m.field + c,
+            })
+            .collect();
+        let e = estimated(run(&odo, &mag, &BiasOptions::default()));
+        let f = estimated(run(&odo, &shifted, &BiasOptions::default()));
+        // The hard-iron fit is linear in the samples (the robust weights
+        // depend on residuals only), so the whole estimate shifts by c.
+        let moved = f.offset_including_weak() - e.offset_including_weak();
+        assert!((moved - c).amax() < 1e-6, "{moved:?}");
+        assert!((f.sigma() - e.sigma()).amax() < 1e-6);
     }
 
     #[test]
