@@ -1233,6 +1233,47 @@ mod tests {
     }
 
     #[test]
+    fn the_robust_fit_resists_passing_disturbances() {
+        // Two 3 s disturbances of a 45 µT field that is there only while the
+        // walker passes (a lift, a trolley): consistent with places, so only
+        // its size and the rest of the walk give it away, and the turns
+        // inside it still pull the fit.
+        let b = Vector3::new(15.0, -20.0, 10.0);
+        let (odo, mut mag) = recording(12, b, Matrix3::identity(), 120.0, 0.0);
+        let disturbance = Vector3::new(40.0, 0.0, -20.0);
+        for m in &mut mag {
+            if (30.0..33.0).contains(&m.t) || (80.0..83.0).contains(&m.t) {
+                let pose = odo.interpolate(m.t).unwrap();
+                m.field += pose.rotation.inverse() * disturbance;
+            }
+        }
+        let robust = estimated(run(&odo, &mag, &BiasOptions::default()));
+        let er = (robust.offset - b).xy().amax();
+        let plain = run(
+            &odo,
+            &mag,
+            &BiasOptions {
+                huber: None,
+                ..BiasOptions::default()
+            },
+        );
+        eprintln!(
+            "disturbed: robust err {er:.2} σ {:.2?} ({} outliers); plain: {plain:?}",
+            robust.sigma().as_slice(),
+            robust.outliers
+        );
+        // Off by about a µT, and its σ (the jackknife's) says so.
+        let sigma = robust.sigma().xy().amax();
+        assert!(er < 1.5 && er < 2.0 * sigma, "robust {er}, σ {sigma}");
+        // Plain least squares is thrown off, and its jackknife notices.
+        match plain {
+            BiasOutcome::Estimated(p) => assert!((p.offset - b).xy().amax() > 2.0 * er),
+            BiasOutcome::Insufficient(i) => assert_eq!(i.reason, InsufficientReason::TooUncertain),
+        }
+        assert!(robust.outliers > 0);
+    }
+
+    #[test]
     fn calibrated_data_gives_an_offset_near_zero() {
         let (odo, mag) = recording(6, Vector3::zeros(), Matrix3::identity(), 120.0, 0.0);
         let e = estimated(run(&odo, &mag, &BiasOptions::default()));
