@@ -105,6 +105,19 @@
 //! field is constant), so the offset fitted alone is the *effective* one
 //! that gives the right field at the walk's tilt.
 //!
+//! # Measured
+//!
+//! On the Kok & Solin walks (`tests/mag_bias.rs`; iPad upright, body y up)
+//! the query parts are within 0.5 µT (x) and 1.1 µT (z) of the reference
+//! offsets of the data's README, which were fitted on each whole walk's
+//! revisits with the ground-truth positions; the survey parts and the
+//! query halves (15–80 s) are within 2 µT, at most about 2σ of the reported
+//! σ. On simulated head-mounted walks of 120 s (the fixtures' slab-dipole
+//! room) offsets up to 30 µT come out within 0.2 µT on the turning axes,
+//! and with a device turned through ±45° tilts a 5 % soft iron and the
+//! offset within 0.05 µT on every axis (unit tests below; the prototype and
+//! its tables are in `scripts/mag_bias/`).
+//!
 //! # Assumptions and limits
 //!
 //! The offset is constant over the recording (no temperature drift, no
@@ -113,7 +126,13 @@
 //! (VIO: yes; a pedestrian dead reckoning with heading drift: worse); the
 //! magnetometer and the odometry share a clock. The vertical offset
 //! component is left to a map (the refinement against it), as nothing in
-//! one recording fixes it when the device stays level.
+//! one recording fixes it when the device stays level. A level walk with
+//! soft iron that differs between the two horizontal axes (an ellipse in
+//! the horizontal plane) biases the offset by a fraction of that difference
+//! times the horizontal field: up to about 1 µT for a 10 % difference in the
+//! prototype's simulations. A disturbance that is there only while the
+//! walker passes looks like part of the field; the robust fit limits its
+//! pull and the jackknife σ grows with it.
 
 use crate::error::{Error, Result};
 use crate::recording::MagSample;
