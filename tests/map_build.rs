@@ -1,16 +1,18 @@
 //! `maght map build`: the reduced-rank GP, its tiling and blending, the
 //! lattice, the std filter, the hyperparameter fit and the command line.
 //!
-//! Run with `cargo test --release --test map_build`. The `#[ignore]`d
-//! `report_*` tests print the measurements of `docs/map_build_results.md`.
+//! Run with `cargo test --release --test map_build`. The measurements of
+//! `docs/map_build_results.md` are printed by `examples/map_build_report.rs`.
 
 use maght::io::{mag_csv, map_csv, tum};
 use maght::map::build::{BuildParams, DEFAULT_MAX_STD, TiledGp, Tiling, build_map, lattice_nodes};
 use maght::map::fit::{FitOptions, fit_hyper};
 use maght::map::gp::{Basis, Domain, Hyper, LINEAR_WEIGHTS, NormalEquations};
-use maght::map::survey::{Survey, survey};
 use maght::map::{MagneticMap, bco_index};
-use maght::recording::PlacedSample;
+use maght::testkit::map_check::{
+    distance_to_data, exact_case, held_out, nearest, rmse, versus_exact,
+};
+use maght::testkit::{Survey, survey};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -21,61 +23,6 @@ use std::process::{Command, Output};
 /// magnetometer at 50 Hz with the paper's noise (σ² = 2 µT²).
 fn room() -> Survey {
     survey(7, 12.0, 15, 90.0, 50.0, 2f64.sqrt())
-}
-
-/// Random held-out points near the walk: at random times, offset by up to
-/// `reach` m horizontally and 5 cm vertically.
-fn held_out(s: &Survey, n: usize, reach: f64, seed: u64) -> Vec<Vector3<f64>> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (t0, t1) = s.poses.span().unwrap();
-    (0..n)
-        .map(|_| {
-            let p = s
-                .poses
-                .interpolate(rng.random_range(t0..t1))
-                .unwrap()
-                .position;
-            p + Vector3::new(
-                rng.random_range(-reach..reach),
-                rng.random_range(-reach..reach),
-                rng.random_range(-0.05..0.05),
-            )
-        })
-        .collect()
-}
-
-/// RMS over points and components of `predict − truth`.
-fn rmse(
-    points: &[Vector3<f64>],
-    predict: impl Fn(&Vector3<f64>) -> Vector3<f64>,
-    s: &Survey,
-) -> f64 {
-    let sum: f64 = points
-        .iter()
-        .map(|p| (predict(p) - s.field.field_at(p)).norm_squared())
-        .sum();
-    (sum / (3.0 * points.len() as f64)).sqrt()
-}
-
-/// The field of the nearest sample (the nearest-neighbour baseline).
-fn nearest(samples: &[PlacedSample], p: &Vector3<f64>) -> Vector3<f64> {
-    samples
-        .iter()
-        .min_by(|a, b| {
-            (a.position - p)
-                .norm_squared()
-                .total_cmp(&(b.position - p).norm_squared())
-        })
-        .unwrap()
-        .field
-}
-
-/// Minimum distance from `p` to any sample.
-fn distance_to_data(samples: &[PlacedSample], p: &Vector3<f64>) -> f64 {
-    samples
-        .iter()
-        .map(|s| (s.position - p).norm())
-        .fold(f64::INFINITY, f64::min)
 }
 
 #[test]
@@ -157,86 +104,6 @@ fn basis_approximates_se_kernel_inside_the_domain() {
             "m = {m}: field covariance error {worst_f:.4} σ²_SE/l²"
         );
     }
-}
-
-/// A short noisy walk, and the exact GP posterior (full curl-free kernel
-/// σ²_lin I + ∇∇ᵀ k_SE, no basis, no boundary) at 20 points up to 1 m from it.
-struct ExactCase {
-    data: Vec<PlacedSample>,
-    points: Vec<Vector3<f64>>,
-    exact: Vec<(Vector3<f64>, f64)>,
-    lo: Vector3<f64>,
-    hi: Vector3<f64>,
-}
-
-fn exact_case(hyper: &Hyper) -> ExactCase {
-    let s = survey(2, 6.0, 4, 6.0, 25.0, 2f64.sqrt());
-    let data = s.samples.clone();
-    let (lo, hi) = data.iter().fold(
-        (
-            Vector3::repeat(f64::INFINITY),
-            Vector3::repeat(f64::NEG_INFINITY),
-        ),
-        |(lo, hi), p| (lo.inf(&p.position), hi.sup(&p.position)),
-    );
-    let n = 3 * data.len();
-    let mut k = nalgebra::DMatrix::zeros(n, n);
-    let mut y = nalgebra::DVector::zeros(n);
-    for (i, a) in data.iter().enumerate() {
-        for d in 0..3 {
-            y[3 * i + d] = a.field[d];
-        }
-        for (j, b) in data.iter().enumerate() {
-            let c = hyper.field_covariance(&a.position, &b.position);
-            k.view_mut((3 * i, 3 * j), (3, 3)).copy_from(&c);
-        }
-    }
-    for i in 0..n {
-        k[(i, i)] += hyper.sigma2_noise;
-    }
-    let chol = k.cholesky().unwrap();
-    let alpha = chol.solve(&y);
-    let points = held_out(&s, 20, 1.0, 8);
-    let exact = points
-        .iter()
-        .map(|x| {
-            let mut ks = nalgebra::DMatrix::zeros(n, 3);
-            for (i, a) in data.iter().enumerate() {
-                ks.view_mut((3 * i, 0), (3, 3))
-                    .copy_from(&hyper.field_covariance(&a.position, x));
-            }
-            let mean = ks.transpose() * &alpha;
-            let cov = hyper.field_covariance(x, x) - ks.transpose() * chol.solve(&ks);
-            (
-                Vector3::new(mean[0], mean[1], mean[2]),
-                (cov.trace() / 3.0).sqrt(),
-            )
-        })
-        .collect();
-    ExactCase {
-        data,
-        points,
-        exact,
-        lo,
-        hi,
-    }
-}
-
-/// Largest mean difference (µT) and relative std difference of the
-/// reduced-rank posterior on `domain` with `m` functions against the exact GP.
-fn versus_exact(case: &ExactCase, hyper: &Hyper, domain: Domain, m: usize) -> (f64, f64) {
-    let mut normal = NormalEquations::new(Basis::new(domain, m).unwrap());
-    for p in &case.data {
-        normal.push(&p.position, &p.field);
-    }
-    let post = normal.finish().posterior(hyper).unwrap();
-    let (mut worst_mean, mut worst_std) = (0.0f64, 0.0f64);
-    for (x, (mean, std)) in case.points.iter().zip(&case.exact) {
-        let p = post.predict(x);
-        worst_mean = worst_mean.max((p.mean - mean).amax());
-        worst_std = worst_std.max((p.std() - std).abs() / std);
-    }
-    (worst_mean, worst_std)
 }
 
 #[test]
@@ -643,9 +510,19 @@ fn cli_builds_a_deterministic_map_with_std_column() {
     run(&out2, "2");
     assert!(a == std::fs::read(&out2).unwrap(), "two runs differ");
     let text = String::from_utf8(a).unwrap();
-    assert!(text.starts_with("x,y,z,mx,my,mz,std\n"));
+    // The metadata line (the lattice step and how the map was built), then
+    // the contract's header.
+    let mut lines = text.lines();
+    let meta = lines.next().unwrap();
+    assert!(
+        meta.starts_with("# maght-map lambda=0.5 builder=gp sigma2_lin=650 "),
+        "{meta}"
+    );
+    assert_eq!(lines.next(), Some("x,y,z,mx,my,mz,std"));
     let map = map_csv::read_map(Path::new(&out1)).unwrap();
     assert!(map.len() > 100 && map.std.is_some());
+    assert_eq!(map.meta.lambda, Some(0.5));
+    assert!(map.meta.notes.contains(&("builder".into(), "gp".into())));
 }
 
 #[test]
@@ -725,276 +602,4 @@ fn cli_bad_input_exits_2_naming_file_and_line_without_output() {
     check(&poses, &mag, &["--overlap", "6,1,1"], "overlap");
     check(&poses, &mag, &["--domain", "5,5"], "domain");
     check(&poses, &mag, &["--max-std", "1e-9"], "max-std");
-}
-
-// ------------------------------------------------------------ reports ----
-
-/// Inverse-distance weighting (power 2) of the `k` nearest samples.
-fn idw(samples: &[PlacedSample], p: &Vector3<f64>, k: usize) -> Vector3<f64> {
-    let near = k_nearest(samples, p, k);
-    let (mut sum, mut wsum) = (Vector3::zeros(), 0.0);
-    for (d2, s) in near {
-        let w = 1.0 / d2.max(1e-12);
-        sum += s.field * w;
-        wsum += w;
-    }
-    sum / wsum
-}
-
-/// Local linear regression: the affine field `a + G (x − p)` fitted by least
-/// squares to the `k` nearest samples, evaluated at `p`.
-fn local_linear(samples: &[PlacedSample], p: &Vector3<f64>, k: usize) -> Vector3<f64> {
-    let near = k_nearest(samples, p, k);
-    let mut ata = nalgebra::Matrix4::<f64>::zeros();
-    let mut atb = nalgebra::Matrix4x3::<f64>::zeros();
-    for (_, s) in &near {
-        let d = s.position - p;
-        let row = nalgebra::Vector4::new(1.0, d.x, d.y, d.z);
-        ata += row * row.transpose();
-        atb += row * s.field.transpose();
-    }
-    // A little ridge: samples along a line leave the gradient across it unknown.
-    ata +=
-        nalgebra::Matrix4::from_diagonal(&nalgebra::Vector4::new(0.0, 1e-3, 1e-3, 1e-3)) * k as f64;
-    let sol = ata.try_inverse().map(|inv| inv * atb).unwrap();
-    Vector3::new(sol[(0, 0)], sol[(0, 1)], sol[(0, 2)])
-}
-
-fn k_nearest<'a>(
-    samples: &'a [PlacedSample],
-    p: &Vector3<f64>,
-    k: usize,
-) -> Vec<(f64, &'a PlacedSample)> {
-    let mut all: Vec<(f64, &PlacedSample)> = samples
-        .iter()
-        .map(|s| ((s.position - p).norm_squared(), s))
-        .collect();
-    let k = k.min(all.len());
-    all.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
-    all.truncate(k);
-    all
-}
-
-/// A map evaluated at a point, for the comparison table.
-type Predictor<'a> = Box<dyn Fn(&Vector3<f64>) -> Vector3<f64> + 'a>;
-
-/// Prints the accuracy comparison of `docs/map_build_results.md`.
-/// `cargo test --release --test map_build -- --ignored --nocapture report_accuracy`
-#[test]
-#[ignore]
-fn report_accuracy() {
-    let s = survey(7, 20.0, 40, 120.0, 100.0, 2f64.sqrt());
-    println!(
-        "survey: 20 m room, 40 dipoles, 120 s walk, 100 Hz, noise σ² = 2 µT²; {} samples",
-        s.samples.len()
-    );
-    // Hold out one 4 s block of the walk (5 m of path) in four: the maps
-    // are built from the rest and scored where they never saw data.
-    let block = |t: f64| ((t / 4.0).floor() as i64) % 4 == 1;
-    let train: Vec<PlacedSample> = s.samples.iter().filter(|p| !block(p.t)).cloned().collect();
-    let test_on_path: Vec<Vector3<f64>> = s
-        .samples
-        .iter()
-        .filter(|p| block(p.t))
-        .step_by(25)
-        .map(|p| p.position)
-        .collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(17);
-    let offsets: Vec<Vector3<f64>> = train
-        .iter()
-        .step_by(50)
-        .map(|p| {
-            let a = rng.random_range(0.0..std::f64::consts::TAU);
-            p.position + Vector3::new(a.cos(), a.sin(), 0.0) * 0.25
-        })
-        .collect();
-    let gp = TiledGp::fit(&train, &BuildParams::default()).unwrap();
-    let t = std::time::Instant::now();
-    let fit = fit_hyper(&train, &BuildParams::default(), &FitOptions::default()).unwrap();
-    println!("fit in {:.2} s: {fit:?}", t.elapsed().as_secs_f64());
-    let fitted_params = BuildParams {
-        hyper: fit.hyper,
-        ..BuildParams::default()
-    };
-    let gp_fit = TiledGp::fit(&train, &fitted_params).unwrap();
-    println!(
-        "train {} samples, {} tiles; held-out: {} points in held-out walk blocks, {} points 0.25 m beside the training walk",
-        train.len(),
-        gp.tiles().len(),
-        test_on_path.len(),
-        offsets.len()
-    );
-    let s_ref = &s;
-    for (name, points) in [
-        ("held-out blocks", &test_on_path),
-        ("0.25 m beside walk", &offsets),
-    ] {
-        let rows: [(&str, Predictor); 5] = [
-            (
-                "GP (paper hyperparameters)",
-                Box::new(|p| gp.predict(p).unwrap().0),
-            ),
-            (
-                "GP (--fit hyperparameters)",
-                Box::new(|p| gp_fit.predict(p).unwrap().0),
-            ),
-            ("nearest neighbour", Box::new(|p| nearest(&train, p))),
-            ("IDW k=8 p=2", Box::new(|p| idw(&train, p, 8))),
-            (
-                "local linear k=32",
-                Box::new(|p| local_linear(&train, p, 32)),
-            ),
-        ];
-        for (label, f) in rows.iter() {
-            println!("| {name} | {label} | {:.3} |", rmse(points, f, s_ref));
-        }
-    }
-    // Map nodes: error against std and distance to data.
-    for hyper in [BuildParams::default().hyper, fit.hyper] {
-        println!("nodes with {hyper:?}");
-        let params = BuildParams {
-            max_std: f64::INFINITY,
-            hyper,
-            ..BuildParams::default()
-        };
-        let map = build_map(&s.samples, &params, &()).unwrap().map;
-        let std = map.std.as_ref().unwrap();
-        println!("nodes predicted: {}", map.len());
-        for (lo, hi) in [
-            (0.0, 0.25),
-            (0.25, 0.5),
-            (0.5, 1.0),
-            (1.0, 1.5),
-            (1.5, 2.0),
-            (2.0, 3.0),
-            (3.0, 5.0),
-            (5.0, f64::INFINITY),
-        ] {
-            let idx: Vec<usize> = (0..map.len())
-                .filter(|&i| std[i] >= lo && std[i] < hi)
-                .collect();
-            if idx.is_empty() {
-                continue;
-            }
-            let err = (idx
-                .iter()
-                .map(|&i| (map.fields[i] - s.field.field_at(&map.positions[i])).norm_squared())
-                .sum::<f64>()
-                / (3.0 * idx.len() as f64))
-                .sqrt();
-            let dist = idx
-                .iter()
-                .map(|&i| distance_to_data(&s.samples, &map.positions[i]))
-                .sum::<f64>()
-                / idx.len() as f64;
-            println!(
-                "| std [{lo}, {hi}) | {} nodes | RMSE {err:.3} µT | mean distance to data {dist:.2} m |",
-                idx.len()
-            );
-        }
-        for t in [1.0, 1.5, 2.0, 2.5, 3.0, 4.0] {
-            let idx: Vec<usize> = (0..map.len()).filter(|&i| std[i] < t).collect();
-            let err = (idx
-                .iter()
-                .map(|&i| (map.fields[i] - s.field.field_at(&map.positions[i])).norm_squared())
-                .sum::<f64>()
-                / (3.0 * idx.len() as f64))
-                .sqrt();
-            let dmax = idx
-                .iter()
-                .map(|&i| distance_to_data(&s.samples, &map.positions[i]))
-                .fold(0.0, f64::max);
-            println!(
-                "| max-std {t} | {} nodes | RMSE {err:.3} µT | farthest node from data {dmax:.2} m |",
-                idx.len()
-            );
-        }
-    }
-}
-
-/// Prints the basis size / margin / overlap trade-off of the results doc:
-/// the reduced-rank posterior on one tile's domain against the exact GP,
-/// with the walk in the middle of the tile's data box and at its edge.
-/// `cargo test --release --test map_build -- --ignored --nocapture report_basis`
-#[test]
-#[ignore]
-fn report_basis_tradeoff() {
-    let hyper = Hyper::default();
-    let l = hyper.length_scale();
-    let case = exact_case(&hyper);
-    println!(
-        "| overlap (xy) | margin | m | mean diff, walk centred (µT) | std diff, centred | mean diff, walk at data-box edge | std diff, edge |"
-    );
-    for (ov, mg) in [
-        (2.0, 2.0 * l),
-        (1.0, 2.0 * l),
-        (1.5, 1.5 * l),
-        (1.0, 1.5 * l),
-        (1.0, 1.0 * l),
-    ] {
-        for m in [512, 768, 1024] {
-            let params = BuildParams {
-                overlap: Vector3::new(ov, ov, 0.5),
-                margin: Some(mg),
-                ..BuildParams::default()
-            };
-            let half = Tiling::new(&params).domain([0, 0, 0]).half;
-            let centre = (case.lo + case.hi) / 2.0;
-            let edge = centre + Vector3::new(2.5 + ov - (case.hi.x - case.lo.x) / 2.0, 0.0, 0.0);
-            let (mc, sc) = versus_exact(
-                &case,
-                &hyper,
-                Domain {
-                    center: centre,
-                    half,
-                },
-                m,
-            );
-            let (me, se) = versus_exact(&case, &hyper, Domain { center: edge, half }, m);
-            println!(
-                "| {ov} | {mg:.2} | {m} | {mc:.3} | {:.1} % | {me:.3} | {:.1} % |",
-                100.0 * sc,
-                100.0 * se
-            );
-        }
-    }
-}
-
-/// Writes survey inputs of about `MAGHT_SURVEY_SAMPLES` samples into
-/// `MAGHT_SURVEY_DIR` for timing the command line (see the results doc).
-#[test]
-#[ignore]
-fn report_write_survey() {
-    let (Ok(dir), Ok(n)) = (
-        std::env::var("MAGHT_SURVEY_DIR"),
-        std::env::var("MAGHT_SURVEY_SAMPLES"),
-    ) else {
-        println!("set MAGHT_SURVEY_DIR and MAGHT_SURVEY_SAMPLES");
-        return;
-    };
-    let n: f64 = n.parse().unwrap();
-    let size: f64 = std::env::var("MAGHT_SURVEY_SIZE")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(20.0);
-    // 100 Hz magnetometer; the walk's length sets the sample count.
-    let seconds = n / 100.0;
-    let s = survey(
-        21,
-        size,
-        (size * size / 10.0) as usize,
-        seconds,
-        100.0,
-        2f64.sqrt(),
-    );
-    let dir = Path::new(&dir);
-    std::fs::create_dir_all(dir).unwrap();
-    tum::write_tum(&dir.join("gt.tum"), &s.poses.poses).unwrap();
-    mag_csv::write_mag(&dir.join("mag.csv"), &s.mag).unwrap();
-    println!(
-        "wrote {} samples, {} poses to {}",
-        s.mag.len(),
-        s.poses.poses.len(),
-        dir.display()
-    );
 }

@@ -4,10 +4,11 @@
 //! `maght eval --error-at end`.
 
 use maght::eval::{ErrorAt, EvalOptions, EvalReport, evaluate};
-use maght::fixtures::{Scenario, oracle, random_transform, write_files};
 use maght::io::results::ResultRow;
 use maght::pf::{ParticleFilter, PfParams, PfWindow};
 use maght::recording::Recording;
+use maght::sim::room::random_transform;
+use maght::testkit::{Scenario, oracle, write_scenario};
 use maght::{MagneticMap, Params};
 use nalgebra::UnitQuaternion;
 use std::path::Path;
@@ -158,7 +159,7 @@ fn reproducible_given_the_seed_whatever_the_threads() {
 #[test]
 fn cli_locate_pf_then_eval_at_the_end() {
     let dir = tempfile::tempdir().unwrap();
-    let files = write_files(&oracle(1, random_transform(21, 300.0)), dir.path()).unwrap();
+    let files = write_scenario(&oracle(1, random_transform(21, 300.0)), dir.path()).unwrap();
     let out = dir.path().join("pf.csv");
     let tum = dir.path().join("pf.tum");
     let json = dir.path().join("eval.json");
@@ -254,126 +255,4 @@ fn cli_locate_pf_then_eval_at_the_end() {
         median(&end) <= median(&centroid) + 0.02,
         "{end} vs {centroid}"
     );
-}
-
-/// The paper's experiment IV-E-1 on the fixtures: MagHT against pf1600 and
-/// pf6400 on the same windows of three oracle rooms, window lengths 3–18 m,
-/// one thread per method, plus the false positives on a map of another room.
-/// Prints a table; run with
-/// `cargo test --release --test pf -- --ignored --nocapture`.
-#[test]
-#[ignore = "an experiment, not a check: about a minute on two cores"]
-fn compare_with_maght() {
-    use maght::Localizer;
-    use std::time::Instant;
-    let one_thread = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .unwrap();
-    let scenarios: Vec<Scenario> = (1..=3)
-        .map(|seed| oracle(seed, random_transform(seed + 10, 100.0)))
-        .collect();
-    eprintln!(
-        "{:<8} {:>6} {:>7} {:>6} {:>6} {:>9} {:>9} {:>8} {:>10} {:>9}",
-        "method",
-        "length",
-        "windows",
-        "recall",
-        "prec",
-        "median_m",
-        "med_yaw°",
-        "ms/win",
-        "map calls",
-        "foreign"
-    );
-    for length in [3.0, 6.0, 9.0, 12.0, 15.0, 18.0] {
-        let params = Params {
-            length,
-            stride: 2.0,
-            ..Params::default()
-        };
-        for method in ["maght", "pf1600", "pf6400"] {
-            let (mut inside, mut correct, mut found, mut windows) = (0, 0, 0, 0);
-            let (mut errors, mut yaws) = (Vec::new(), Vec::new());
-            let (mut seconds, mut calls, mut foreign_found) = (0.0, 0usize, 0);
-            for (s, scenario) in scenarios.iter().enumerate() {
-                let rec = recording(scenario, &params);
-                // Another room's map: every found window is a false positive.
-                let other = oracle(s as u64 + 100, random_transform(1, 1.0)).map;
-                let locate = |map: &MagneticMap| -> (Vec<ResultRow>, f64, usize) {
-                    one_thread.install(|| match method {
-                        "maght" => {
-                            let localizer = Localizer::new(map, &params).unwrap();
-                            let prepared: Vec<_> = rec
-                                .windows(&params)
-                                .iter()
-                                .map(|w| localizer.prepare(w))
-                                .collect();
-                            let t = Instant::now();
-                            let r = localizer.locate_batch(&prepared);
-                            let secs = t.elapsed().as_secs_f64();
-                            (r.iter().map(ResultRow::from).collect(), secs, 0)
-                        }
-                        _ => {
-                            let particles = method[2..].parse().unwrap();
-                            let pf = PfParams {
-                                particles,
-                                ..PfParams::default()
-                            };
-                            let filter = ParticleFilter::new(map, &params, pf).unwrap();
-                            let w = filter.locate_all(&rec);
-                            let secs = w.iter().map(|w| w.elapsed.as_secs_f64()).sum();
-                            let calls = w.iter().map(|w| w.map_calls).sum();
-                            (
-                                w.iter().map(|w| ResultRow::from(&w.result)).collect(),
-                                secs,
-                                calls,
-                            )
-                        }
-                    })
-                };
-                let (rows, secs, c) = locate(&scenario.map);
-                let options = EvalOptions {
-                    at: if method == "maght" {
-                        ErrorAt::Centroid
-                    } else {
-                        ErrorAt::End
-                    },
-                    ..EvalOptions::default()
-                };
-                let (report, evals) = evaluate(
-                    &rows,
-                    &scenario.odometry,
-                    &scenario.ground_truth,
-                    Some(&scenario.map),
-                    &options,
-                );
-                inside += report.inside;
-                correct += report.correct;
-                found += report.found;
-                windows += rows.len();
-                seconds += secs;
-                calls += c;
-                for e in evals.iter().filter(|e| e.correct) {
-                    errors.push(e.translation_error.unwrap());
-                    yaws.push(e.yaw_error.unwrap().to_degrees());
-                }
-                foreign_found += locate(&other).0.iter().filter(|r| r.pose.is_some()).count();
-            }
-            let median = |v: &mut Vec<f64>| {
-                v.sort_by(f64::total_cmp);
-                v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-            };
-            eprintln!(
-                "{method:<8} {length:>6} {windows:>7} {:>6.3} {:>6.3} {:>9.3} {:>9.2} {:>8.3} {:>10} {:>5}/{windows}",
-                correct as f64 / inside.max(1) as f64,
-                correct as f64 / found.max(1) as f64,
-                median(&mut errors),
-                median(&mut yaws),
-                seconds * 1e3 / windows.max(1) as f64,
-                calls / windows.max(1),
-                foreign_found
-            );
-        }
-    }
 }

@@ -209,19 +209,35 @@ struct AllPairsJson<'a> {
 /// Runs `maght align`.
 pub fn run(args: AlignArgs, ui: &Ui) -> Result<()> {
     set_jobs(args.jobs)?;
-    let params = args.params.params()?;
+    // Bad flags fail before any file is read.
+    args.params.params()?;
     let options = args.search.options()?;
     match (&args.maps, &args.map, &args.map_b) {
-        (Some(dir), _, _) => run_all_pairs(&args, dir, &params, &options, ui),
-        (None, Some(a), Some(b)) => run_pair(&args, a, b, &params, &options, ui),
+        (Some(dir), _, _) => run_all_pairs(&args, dir, &options, ui),
+        (None, Some(a), Some(b)) => run_pair(&args, a, b, &options, ui),
         // clap enforces --map with --map-b, or --maps.
         _ => anyhow::bail!("give --map and --map-b, or --maps"),
     }
 }
 
-fn read_prepared(path: &Path, params: &Params) -> Result<PreparedMap> {
-    let map = map_csv::read_map(path)?;
-    PreparedMap::new(map, params.lambda).with_context(|| path.display().to_string())
+/// The maps at `paths` and the parameters to align them with: λ is the
+/// first map's lattice step (or `--lambda`), and every map must share it.
+fn read_maps(args: &AlignArgs, paths: &[PathBuf], ui: &Ui) -> Result<(Vec<PreparedMap>, Params)> {
+    let maps: Vec<maght::MagneticMap> = paths
+        .iter()
+        .map(|p| map_csv::read_map(p))
+        .collect::<maght::Result<_>>()?;
+    let params = args.params.params_for_map(&maps[0], ui)?;
+    let prepared = maps
+        .into_iter()
+        .zip(paths)
+        .map(|(map, path)| {
+            maght::map::lattice::resolve_step(&map, Some(params.lambda), params.lambda)
+                .and_then(|_| PreparedMap::new(map, params.lambda))
+                .with_context(|| path.display().to_string())
+        })
+        .collect::<Result<_>>()?;
+    Ok((prepared, params))
 }
 
 fn pose_line(t: &GravityTransform, stamp: f64) -> StampedPose {
@@ -236,13 +252,15 @@ fn run_pair(
     args: &AlignArgs,
     path_a: &Path,
     path_b: &Path,
-    params: &Params,
     options: &AlignOptions,
     ui: &Ui,
 ) -> Result<()> {
     let start = Instant::now();
-    let a = read_prepared(path_a, params)?;
-    let b = read_prepared(path_b, params)?;
+    let (maps, params) = read_maps(args, &[path_a.to_path_buf(), path_b.to_path_buf()], ui)?;
+    let params = &params;
+    let [a, b]: [PreparedMap; 2] = maps
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("two maps were read"))?;
     let localizer = a.localizer(params)?;
     let backend = open_backend(args.backend, &localizer, ui)?;
     let windows = probes(&localizer, &b, options);
@@ -254,9 +272,9 @@ fn run_pair(
         options.probe_length.unwrap_or(params.length)
     ));
     let t_locate = Instant::now();
-    let results = backend.localizer.locate_batch(&windows)?;
+    let candidates = backend.localizer.candidates(&windows)?;
     let localize_s = t_locate.elapsed().as_secs_f64();
-    let alignment = solve(&a, &b, &windows, &results, params, options);
+    let alignment = solve(&a, &b, &windows, &candidates, params, options);
     let merged = match (&args.merged_out, alignment.a_from_b()) {
         (Some(path), Some(t)) => {
             let (map, stats) = merge(&a, &b, &t);
@@ -303,15 +321,15 @@ fn run_pair(
             t.z,
             t.yaw.to_degrees(),
             alignment.confidence,
-            alignment.agreeing,
-            alignment.probes,
+            alignment.probes.agreeing,
+            alignment.probes.probes,
             localize_s,
             start.elapsed().as_secs_f64(),
             args.out.display()
         )),
         None => ui.info(format!(
             "no overlap ({}); wrote {}",
-            alignment.reason.as_deref().unwrap_or(""),
+            alignment.rejection.map(|r| r.to_string()).unwrap_or_default(),
             args.out.display()
         )),
     }
@@ -345,13 +363,7 @@ fn map_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-fn run_all_pairs(
-    args: &AlignArgs,
-    dir: &Path,
-    params: &Params,
-    options: &AlignOptions,
-    ui: &Ui,
-) -> Result<()> {
+fn run_all_pairs(args: &AlignArgs, dir: &Path, options: &AlignOptions, ui: &Ui) -> Result<()> {
     let start = Instant::now();
     let files = map_files(dir)?;
     let names: Vec<String> = files
@@ -369,17 +381,18 @@ fn run_all_pairs(
             .iter()
             .position(|n| n == r || n.strip_suffix(".csv").is_some_and(|s| s == r))
             .ok_or_else(|| {
-                maght::Error::Param(format!(
-                    "--reference {r}: no such map in {} ({})",
-                    dir.display(),
-                    names.join(", ")
-                ))
+                maght::Error::param(
+                    "reference",
+                    format!(
+                        "{r}: no such map in {} ({})",
+                        dir.display(),
+                        names.join(", ")
+                    ),
+                )
             })?,
     };
-    let maps: Vec<PreparedMap> = files
-        .iter()
-        .map(|f| read_prepared(f, params))
-        .collect::<Result<_>>()?;
+    let (maps, params) = read_maps(args, &files, ui)?;
+    let params = &params;
     let n = maps.len();
     ui.info(format!(
         "{n} maps in {}: {}",
@@ -403,7 +416,7 @@ fn run_all_pairs(
         // All of the later maps' probes against map i in one batch.
         let batch: Vec<_> = map_probes[i + 1..].iter().flatten().cloned().collect();
         let t_locate = Instant::now();
-        let results = backend.localizer.locate_batch(&batch)?;
+        let candidates = backend.localizer.candidates(&batch)?;
         localize_s += t_locate.elapsed().as_secs_f64();
         let mut offset = 0;
         for j in i + 1..n {
@@ -412,7 +425,7 @@ fn run_all_pairs(
                 &maps[i],
                 &maps[j],
                 &map_probes[j],
-                &results[offset..offset + k],
+                &candidates[offset..offset + k],
                 params,
                 options,
             );
@@ -424,9 +437,15 @@ fn run_all_pairs(
                 match alignment.a_from_b() {
                     Some(_) => format!(
                         "overlap, confidence {:.2}, {} of {} probes agree",
-                        alignment.confidence, alignment.agreeing, alignment.probes
+                        alignment.confidence, alignment.probes.agreeing, alignment.probes.probes
                     ),
-                    None => format!("no overlap ({})", alignment.reason.as_deref().unwrap_or("")),
+                    None => format!(
+                        "no overlap ({})",
+                        alignment
+                            .rejection
+                            .map(|r| r.to_string())
+                            .unwrap_or_default()
+                    ),
                 }
             ));
             pairs.push((i, j, alignment));

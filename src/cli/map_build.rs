@@ -60,6 +60,8 @@ pub struct BuildArgs {
     #[arg(long, default_value_t = 0)]
     pub jobs: usize,
     #[command(flatten)]
+    pub method: super::map_kernel::KernelArgs,
+    #[command(flatten)]
     pub gp: GpArgs,
     #[command(flatten)]
     pub fit: FitArgs,
@@ -160,7 +162,9 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
         lambda: args.lambda,
         max_std: args.max_std,
     };
-    params.validate()?;
+    params
+        .validate()
+        .map_err(|e| super::common::flags(e, &[("core", "domain")]))?;
     let poses = tum::read_tum(&args.poses)?;
     let mag = mag_csv::read_mag(&args.mag)?;
     let body_from_mag = args.body_from_mag.unwrap_or_else(UnitQuaternion::identity);
@@ -184,6 +188,9 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
         recording.path_length(),
         start.elapsed().as_secs_f64()
     ));
+    if args.method.method == super::map_kernel::Method::Kernel {
+        return super::map_kernel::build(&args.method, args.lambda, samples, &args.out, ui, start);
+    }
     if args.fit.fit {
         let options = FitOptions {
             max_samples: args.fit.fit_samples,
@@ -220,11 +227,13 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
     bar.0.finish_and_clear();
     let build_s = t_build.elapsed().as_secs_f64();
     if built.map.is_empty() {
-        anyhow::bail!(Error::Param(format!(
-            "no lattice node has a posterior std below --max-std {} µT ({} nodes predicted); \
-             raise --max-std",
-            params.max_std, built.predicted
-        )));
+        anyhow::bail!(Error::param(
+            "max_std",
+            format!(
+                "{} µT keeps no lattice node ({} nodes predicted); raise it",
+                params.max_std, built.predicted
+            ),
+        ));
     }
     map_csv::write_map(&args.out, &built.map)?;
     ui.info(format!(
