@@ -118,6 +118,12 @@
 //! offset within 0.05 µT on every axis (unit tests below; the prototype and
 //! its tables are in `scripts/mag_bias/`).
 //!
+//! That is not enough for the vote features on those walks: an error of
+//! 1 µT on one horizontal axis, or the 0.6 µT of eight's up axis held at
+//! zero, still loses most windows. `--mag-bias auto` therefore follows this
+//! estimate with a fit against the map (`crate::bias_refine`), which fixes
+//! every axis to about 0.4 µT (EXPERIMENTS.md, section 7).
+//!
 //! # Assumptions and limits
 //!
 //! The offset is constant over the recording (no temperature drift, no
@@ -206,25 +212,30 @@ impl BiasOptions {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(Error::Param(format!(
-                    "mag-bias {name} must be positive, got {v}"
-                )))
+                Err(Error::param(
+                    format!("mag_bias.{name}"),
+                    format!("must be positive, got {v}"),
+                ))
             }
         };
-        positive("length scale", self.length_scale)?;
-        positive("field sigma", self.field_sigma)?;
-        positive("noise sigma", self.noise_sigma)?;
-        positive("bin length", self.bin_length)?;
-        positive("bin duration", self.bin_duration)?;
-        positive("min diversity", self.min_diversity)?;
-        positive("min soft diversity", self.min_soft_diversity)?;
-        positive("max sigma", self.max_sigma)?;
+        positive("length_scale", self.length_scale)?;
+        positive("field_sigma", self.field_sigma)?;
+        positive("noise_sigma", self.noise_sigma)?;
+        positive("bin_length", self.bin_length)?;
+        positive("bin_duration", self.bin_duration)?;
+        positive("min_diversity", self.min_diversity)?;
+        positive("min_soft_diversity", self.min_soft_diversity)?;
+        positive("max_sigma", self.max_sigma)?;
         if let Some(h) = self.huber {
-            positive("huber threshold", h)?;
+            positive("huber", h)?;
         }
         if self.block_bins < 2 || self.iterations == 0 {
-            return Err(Error::Param(
-                "mag-bias block_bins must be at least 2 and iterations at least 1".into(),
+            return Err(Error::param(
+                "mag_bias.block_bins",
+                format!(
+                    "must be at least 2 (and iterations at least 1), got {} ({})",
+                    self.block_bins, self.iterations
+                ),
             ));
         }
         Ok(())
@@ -398,6 +409,284 @@ pub fn apply(mag: &[MagSample], estimate: &BiasEstimate) -> Vec<MagSample> {
             field: estimate.correct(&m.field),
         })
         .collect()
+}
+
+/// A fixed correction of the samples: the field is `matrix · (y − offset)`
+/// (`matrix` the identity when absent), in the frame of the samples.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Correction {
+    /// The offset `b` (µT) to subtract.
+    pub offset: Vector3<f64>,
+    /// The soft-iron matrix `C`, when there is one.
+    pub matrix: Option<Matrix3<f64>>,
+}
+
+impl Correction {
+    /// The corrected field of one sample.
+    pub fn correct(&self, y: &Vector3<f64>) -> Vector3<f64> {
+        match &self.matrix {
+            Some(c) => c * (y - self.offset),
+            None => y - self.offset,
+        }
+    }
+}
+
+/// What to do about the magnetometer's offset (`--mag-bias`).
+#[derive(Debug, Clone, PartialEq)]
+pub enum MagBias {
+    /// Use the samples as they are.
+    None,
+    /// Estimate the offset from the recording itself ([`estimate`]); when
+    /// the recording does not determine it, use the samples as they are and
+    /// say so in the [`BiasReport`].
+    Auto,
+    /// [`MagBias::Auto`] without the map step (`bias_refine`): the
+    /// recording's own estimate only.
+    AutoMapFree,
+    /// Subtract a given offset (and apply a given matrix).
+    Given {
+        /// The correction.
+        correction: Correction,
+        /// Where it came from (a BIAS.json file), when not typed in.
+        source: Option<String>,
+    },
+}
+
+impl MagBias {
+    /// Parses the words and numbers of `--mag-bias`: `none`, `auto` or
+    /// `bx,by,bz` (µT). `None` when `text` is none of these (it may be the
+    /// path of a BIAS.json file: see `io::bias::parse_mag_bias`).
+    pub fn parse_words(text: &str) -> Option<std::result::Result<MagBias, String>> {
+        let text = text.trim();
+        match text {
+            "none" => return Some(Ok(MagBias::None)),
+            "auto" => return Some(Ok(MagBias::Auto)),
+            "auto-map-free" => return Some(Ok(MagBias::AutoMapFree)),
+            _ => {}
+        }
+        let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+        if parts.len() != 3 {
+            return None;
+        }
+        let values: std::result::Result<Vec<f64>, _> =
+            parts.iter().map(|p| p.parse::<f64>()).collect();
+        Some(match values {
+            Ok(v) if v.iter().all(|x| x.is_finite()) => Ok(MagBias::Given {
+                correction: Correction {
+                    offset: Vector3::new(v[0], v[1], v[2]),
+                    matrix: None,
+                },
+                source: None,
+            }),
+            _ => Err(format!(
+                "'{text}' is not three finite numbers bx,by,bz (µT)"
+            )),
+        })
+    }
+
+    /// The spec's name in outputs: `none`, `auto`, `auto-map-free` or `given`.
+    pub fn mode(&self) -> &'static str {
+        match self {
+            MagBias::None => "none",
+            MagBias::Auto => "auto",
+            MagBias::AutoMapFree => "auto-map-free",
+            MagBias::Given { .. } => "given",
+        }
+    }
+}
+
+/// What was done about the offset of one recording: printed on stderr
+/// ([`BiasReport::describe`]) and kept in the JSON outputs.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BiasReport {
+    /// `none`, `auto`, `auto-map-free` or `given`: what was asked for.
+    pub mode: &'static str,
+    /// `none` (nothing subtracted), `estimated`, `given`, or `insufficient`
+    /// (`auto` on a recording that does not determine the offset: nothing
+    /// subtracted).
+    pub status: &'static str,
+    /// The offset subtracted (µT, frame of the samples); absent when none.
+    pub offset: Option<[f64; 3]>,
+    /// σ per axis of an estimated offset (µT).
+    pub sigma: Option<[f64; 3]>,
+    /// Per axis of an estimated offset: `observed`, `weak` or `unobserved`
+    /// (a weak or unobserved axis's component is held at zero).
+    pub observability: Option<[&'static str; 3]>,
+    /// The soft-iron matrix applied, rows first.
+    pub soft_iron: Option<[[f64; 3]; 3]>,
+    /// Why there is no estimate (`insufficient`), or why no soft-iron matrix
+    /// was fitted.
+    pub note: Option<String>,
+    /// The BIAS.json file a given correction came from.
+    pub source: Option<String>,
+    /// The map-free estimate (µT) when a map step changed it (then
+    /// `offset` and `sigma` are the map step's).
+    pub map_free_offset: Option<[f64; 3]>,
+    /// σ per axis of the map-free estimate (µT).
+    pub map_free_sigma: Option<[f64; 3]>,
+    /// Windows the map step used (see `bias_refine`).
+    pub map_windows: Option<usize>,
+    /// Why the map step changed nothing, when it was tried.
+    pub map_note: Option<String>,
+}
+
+fn observability_name(o: Observability) -> &'static str {
+    match o {
+        Observability::Observed => "observed",
+        Observability::Weak => "weak",
+        Observability::Unobserved => "unobserved",
+    }
+}
+
+fn rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
+    [0, 1, 2].map(|i| [0, 1, 2].map(|j| m[(i, j)]))
+}
+
+impl BiasReport {
+    /// The report of samples used as they are, for the spec named `mode`.
+    pub fn none(mode: &'static str) -> Self {
+        BiasReport {
+            mode,
+            status: "none",
+            offset: None,
+            sigma: None,
+            observability: None,
+            soft_iron: None,
+            note: None,
+            source: None,
+            map_free_offset: None,
+            map_free_sigma: None,
+            map_windows: None,
+            map_note: None,
+        }
+    }
+
+    /// One line for stderr: what was subtracted, with σ and observability
+    /// per axis, or why nothing was.
+    pub fn describe(&self) -> String {
+        let v = |a: &[f64; 3]| format!("({:.2}, {:.2}, {:.2})", a[0], a[1], a[2]);
+        match self.status {
+            "none" => "mag bias: none (samples used as they are)".to_string(),
+            "given" => {
+                let mut s = format!(
+                    "mag bias: given offset {} µT subtracted",
+                    v(&self.offset.unwrap_or_default())
+                );
+                if self.soft_iron.is_some() {
+                    s.push_str(", soft-iron matrix applied");
+                }
+                if let Some(src) = &self.source {
+                    s.push_str(&format!(" (from {src})"));
+                }
+                s
+            }
+            "estimated" => {
+                let b = self.offset.unwrap_or_default();
+                let sigma = self.sigma.unwrap_or_default();
+                let obs = self.observability.unwrap_or(["?"; 3]);
+                let axes: Vec<String> = ["x", "y", "z"]
+                    .iter()
+                    .enumerate()
+                    .map(|(i, a)| {
+                        if obs[i] == "observed" || self.map_windows.is_some() {
+                            format!("{a} {:+.2} ± {:.2}", b[i], sigma[i])
+                        } else {
+                            format!(
+                                "{a} {:+.2} ± {:.2} ({} axis: its part along the weak \
+                                 direction held at 0)",
+                                b[i], sigma[i], obs[i]
+                            )
+                        }
+                    })
+                    .collect();
+                let mut s = format!(
+                    "mag bias: {}: estimated offset (µT, 1σ) {}; subtracted",
+                    self.mode,
+                    axes.join(", ")
+                );
+                if let (Some(b0), Some(s0), Some(n)) =
+                    (self.map_free_offset, self.map_free_sigma, self.map_windows)
+                {
+                    s.push_str(&format!(
+                        " (map-free estimate {} ± {}, then fitted against the map on {n} \
+                         windows)",
+                        v(&b0),
+                        v(&s0)
+                    ));
+                }
+                if let Some(n) = &self.map_note {
+                    s.push_str(&format!(" (map-free only: {n})"));
+                }
+                match (&self.soft_iron, &self.note) {
+                    (Some(_), _) => s.push_str("; soft-iron matrix fitted and applied"),
+                    (None, Some(n)) => s.push_str(&format!("; no soft iron: {n}")),
+                    _ => {}
+                }
+                s
+            }
+            _ => format!(
+                "mag bias: {}: WARNING: the recording does not determine the offset ({}); \
+                 NO correction applied (samples used as they are, as with --mag-bias none)",
+                self.mode,
+                self.note.as_deref().unwrap_or("insufficient")
+            ),
+        }
+    }
+}
+
+/// The samples of one recording after `spec`, and what was done.
+///
+/// `Auto` runs [`estimate`] (with `options`); a recording that does not
+/// determine the offset is not an error: its samples are returned as they
+/// are, with status `insufficient` and the reason in the report. Errors: those
+/// of [`estimate`].
+pub fn resolve(
+    spec: &MagBias,
+    odometry: &Trajectory,
+    mag: &[MagSample],
+    body_from_mag: &UnitQuaternion<f64>,
+    options: &BiasOptions,
+) -> Result<(Vec<MagSample>, BiasReport)> {
+    let mut report = BiasReport::none(spec.mode());
+    match spec {
+        MagBias::None => Ok((mag.to_vec(), report)),
+        MagBias::Given { correction, source } => {
+            report.status = "given";
+            report.offset = Some(correction.offset.into());
+            report.soft_iron = correction.matrix.as_ref().map(rows);
+            report.source = source.clone();
+            let out = mag
+                .iter()
+                .map(|m| MagSample {
+                    t: m.t,
+                    field: correction.correct(&m.field),
+                })
+                .collect();
+            Ok((out, report))
+        }
+        MagBias::Auto | MagBias::AutoMapFree => {
+            match estimate(odometry, mag, body_from_mag, options)? {
+                BiasOutcome::Insufficient(i) => {
+                    report.status = "insufficient";
+                    report.note = Some(i.message);
+                    Ok((mag.to_vec(), report))
+                }
+                BiasOutcome::Estimated(e) => {
+                    report.status = "estimated";
+                    report.offset = Some(e.offset.into());
+                    report.sigma = Some(e.sigma().into());
+                    report.observability =
+                        Some(e.axes.map(|a| observability_name(a.observability)));
+                    match &e.soft_iron {
+                        SoftIron::Fitted { matrix } => report.soft_iron = Some(rows(matrix)),
+                        SoftIron::NotSupported { reason } => report.note = Some(reason.clone()),
+                        SoftIron::NotRequested => {}
+                    }
+                    Ok((apply(mag, &e), report))
+                }
+            }
+        }
+    }
 }
 
 /// Basis of the symmetric trace-free matrices `E` (orthonormal in the
@@ -857,10 +1146,10 @@ pub fn estimate(
     };
     for (i, m) in mag.iter().enumerate() {
         if !(m.t.is_finite() && m.field.iter().all(|v| v.is_finite())) {
-            return Err(Error::Param(format!(
-                "magnetometer sample {i} (t = {}) is not finite",
-                m.t
-            )));
+            return Err(Error::param(
+                "mag",
+                format!("sample {i} (t = {}) is not finite", m.t),
+            ));
         }
         let Some(pose) = odometry.interpolate(m.t) else {
             continue;
@@ -1089,7 +1378,8 @@ pub fn estimate(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fixtures;
+    use crate::sim::room as fixtures;
+    use crate::sim::sensor::ideal_magnetometer;
     use crate::trajectory::StampedPose;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
@@ -1121,7 +1411,7 @@ mod tests {
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xb1a5);
         let noise = Normal::new(0.0, 0.4).unwrap();
-        let mag = fixtures::magnetometer(&field, &gt, 100.0)
+        let mag = ideal_magnetometer(&field, &gt, 100.0)
             .into_iter()
             .map(|m| MagSample {
                 t: m.t,
@@ -1318,7 +1608,7 @@ mod tests {
             .collect();
         let gt = Trajectory::new(poses);
         let field = fixtures::dipole_field(7, 80.0, 100);
-        let mag: Vec<MagSample> = fixtures::magnetometer(&field, &gt, 100.0)
+        let mag: Vec<MagSample> = ideal_magnetometer(&field, &gt, 100.0)
             .into_iter()
             .map(|m| MagSample {
                 t: m.t,
