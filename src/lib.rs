@@ -40,8 +40,9 @@
 //! 1. basic types: [`error`], [`validate`], [`stats`], [`transform`],
 //!    [`trajectory`], [`layout`];
 //! 2. data: [`map`] (the BCO lattice, field models, the Gaussian-process map
-//!    builder) and [`recording`] (odometry at magnetometer times, λ-bins,
-//!    windows);
+//!    builder), [`recording`] (odometry at magnetometer times, λ-bins,
+//!    windows) and [`mag_bias`] (the magnetometer's offset from the
+//!    recording itself, `--mag-bias auto`'s first step);
 //! 3. the paper's stages: [`features`] (`(|m_xy|, m_z)`, adaptive radius δ,
 //!    range search), [`vote`], [`cluster`] (DBSCAN in R⁵), [`estimate`]
 //!    (centroid of the largest cluster), [`refine`] (least squares on the
@@ -49,8 +50,8 @@
 //!    that a window is correct and its calibration, beyond the paper);
 //! 4. [`params`], the [`localizer`] with its one entry point
 //!    ([`BatchLocalizer::locate_recording`]) and its decision step, the
-//!    [`gpu`] backend (feature `gpu`) and the choice between them
-//!    ([`backend`]);
+//!    [`gpu`] backend (feature `gpu`), the choice between them
+//!    ([`backend`]) and [`bias_refine`] (`--mag-bias auto`'s map step);
 //! 5. file formats ([`io`]), evaluation ([`eval`]), the particle-filter
 //!    baseline ([`pf`], Solin et al. 2016, the paper's section IV-C),
 //!    multi-map alignment ([`align`]) and bulk relocalization ([`batch`]);
@@ -73,6 +74,7 @@ pub mod backend;
 pub mod batch;
 #[cfg(feature = "sim")]
 pub mod bench;
+pub mod bias_refine;
 pub mod cluster;
 pub mod confidence;
 pub mod error;

@@ -23,7 +23,7 @@ const LAYERS: &[(&str, &[&str])] = &[
             "layout",
         ],
     ),
-    ("data", &["map", "recording"]),
+    ("data", &["map", "recording", "mag_bias"]),
     (
         "the paper's stages",
         &[
@@ -35,7 +35,10 @@ const LAYERS: &[(&str, &[&str])] = &[
             "confidence",
         ],
     ),
-    ("localization", &["params", "localizer", "gpu", "backend"]),
+    (
+        "localization",
+        &["params", "localizer", "gpu", "backend", "bias_refine"],
+    ),
     (
         "files and consumers",
         &["io", "eval", "pf", "align", "batch"],
