@@ -7,6 +7,7 @@
 //! does not know: the exact headers, finite numbers, monotonic timestamps and
 //! error messages that name the file, the line and the field.
 
+pub mod bias;
 pub mod dataset;
 pub mod import;
 pub mod kok2024;
