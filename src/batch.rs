@@ -4,7 +4,9 @@
 //!
 //! The manifest is a CSV with header `name,odometry,mag,ground_truth`
 //! (`ground_truth` may be empty) and an optional `body_from_mag` column
-//! (`qx qy qz qw`, space-separated). Relative paths are relative to the
+//! (`qx qy qz qw`, space-separated) and an optional `mag_bias` column
+//! (`none`, `auto`, `bx,by,bz` in µT or the path of a BIAS.json, as
+//! `--mag-bias`; empty: the run's [`BatchOptions::mag_bias`]). Relative paths are relative to the
 //! manifest's folder. Each recording's results go to `DIR/<name>.csv` in the
 //! contract's results format — byte for byte what `maght locate` writes for
 //! the same recording — and one summary row per recording to
@@ -14,9 +16,11 @@ use crate::error::{Error, Result};
 use crate::eval::{EvalOptions, Stats, evaluate};
 use crate::io::{mag_csv, results, tum, write_atomic, write_json};
 use crate::localizer::BatchLocalizer;
+use crate::mag_bias::{BiasOptions, BiasReport, MagBias};
 use crate::map::MagneticMap;
 use crate::params::Params;
 use crate::recording::Recording;
+use crate::trajectory::Trajectory;
 use nalgebra::{Quaternion, UnitQuaternion};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -34,6 +38,8 @@ pub struct ManifestEntry {
     pub ground_truth: Option<PathBuf>,
     /// Body-from-magnetometer rotation (identity unless given).
     pub body_from_mag: UnitQuaternion<f64>,
+    /// This recording's `mag_bias` (`None`: the run's).
+    pub mag_bias: Option<MagBias>,
     /// The manifest line it came from.
     pub line: u64,
 }
@@ -46,6 +52,7 @@ pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>> {
     const REQUIRED: [&str; 4] = ["name", "odometry", "mag", "ground_truth"];
     let (names, records) = crate::io::named_records(path, &REQUIRED, "manifest")?;
     let extrinsic_col = names.iter().position(|n| n == "body_from_mag");
+    let bias_col = names.iter().position(|n| n == "mag_bias");
     let resolve = |s: &str| {
         let p = PathBuf::from(s.trim());
         if p.is_absolute() { p } else { base.join(p) }
@@ -111,12 +118,20 @@ pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>> {
             Some(text) => parse_rotation(text)
                 .map_err(|m| Error::parse(path, line, format!("field 'body_from_mag': {m}")))?,
         };
+        let mag_bias = match bias_col.and_then(|c| record.get(c)).map(str::trim) {
+            None | Some("") => None,
+            Some(text) => Some(
+                crate::io::bias::parse_mag_bias(text, &base)
+                    .map_err(|m| Error::parse(path, line, format!("field 'mag_bias': {m}")))?,
+            ),
+        };
         entries.push(ManifestEntry {
             name,
             odometry: resolve(&record[1]),
             mag: resolve(&record[2]),
             ground_truth,
             body_from_mag,
+            mag_bias,
             line,
         });
     }
@@ -156,6 +171,11 @@ pub struct BatchOptions {
     pub fail_fast: bool,
     /// The evaluation settings for recordings with ground truth.
     pub eval: EvalOptions,
+    /// What to do about the magnetometer offset of a recording whose
+    /// manifest row gives no `mag_bias`.
+    pub mag_bias: MagBias,
+    /// The settings of `auto`'s estimate.
+    pub bias_options: BiasOptions,
 }
 
 /// Error statistics of one recording, when it has ground truth.
@@ -190,6 +210,9 @@ pub struct RecordingSummary {
     pub found: usize,
     /// Evaluation against ground truth, when the manifest gives one.
     pub eval: Option<RecordingEval>,
+    /// What was done about the magnetometer offset (absent when the
+    /// recording failed before that).
+    pub mag_bias: Option<BiasReport>,
 }
 
 /// Progress of a batch, reported after every chunk.
@@ -216,6 +239,9 @@ struct BatchConfig {
     map: String,
     map_bytes: u64,
     params: Params,
+    /// The run's `--mag-bias` (`none`, `auto` or the offset given).
+    #[serde(default)]
+    mag_bias: String,
 }
 
 /// Runs a batch on `backend`. Returns the summary rows (also written to
@@ -235,6 +261,7 @@ pub fn run_batch(
         map: map_path.display().to_string(),
         map_bytes: std::fs::metadata(map_path).map(|m| m.len()).unwrap_or(0),
         params,
+        mag_bias: describe_spec(&options.mag_bias),
     };
     let config_path = dir.join("batch.json");
     if options.resume && config_path.exists() {
@@ -256,14 +283,32 @@ pub fn run_batch(
     for (i, entry) in entries.iter().enumerate() {
         progress.recording(&entry.name, i, entries.len());
         let out = dir.join(format!("{}.csv", entry.name));
-        let outcome = if options.resume && out.exists() {
-            Ok(())
-        } else {
-            locate_recording(backend, entry, &out, options.chunk_windows, progress)
-        };
+        let spec = entry.mag_bias.as_ref().unwrap_or(&options.mag_bias);
+        // A resumed recording's correction is computed again (it is
+        // deterministic) so that its summary says what its results used.
+        let mut report = None;
+        let outcome =
+            prepare(entry, spec, map, &params, &options.bias_options).and_then(|prepared| {
+                report = Some(prepared.report.clone());
+                if options.resume && out.exists() {
+                    Ok(())
+                } else {
+                    locate_prepared(
+                        backend,
+                        entry,
+                        &prepared,
+                        &out,
+                        options.chunk_windows,
+                        progress,
+                    )
+                }
+            });
         let summary =
             match outcome.and_then(|()| summarize_recording(entry, &out, map, &options.eval)) {
-                Ok(s) => s,
+                Ok(mut s) => {
+                    s.mag_bias = report;
+                    s
+                }
                 Err(e) => RecordingSummary {
                     name: entry.name.clone(),
                     status: "failed",
@@ -271,6 +316,7 @@ pub fn run_batch(
                     windows: 0,
                     found: 0,
                     eval: None,
+                    mag_bias: report,
                 },
             };
         let failed = summary.status == "failed";
@@ -283,8 +329,66 @@ pub fn run_batch(
     Ok(summaries)
 }
 
-/// Localizes one recording into `out`, streaming chunks of windows into a
-/// temporary file that is renamed into place once complete.
+/// The spec as recorded in `batch.json`.
+fn describe_spec(spec: &MagBias) -> String {
+    match spec {
+        MagBias::Given { correction, source } => match source {
+            Some(s) => format!("given from {s}"),
+            None => format!(
+                "given {},{},{}",
+                correction.offset.x, correction.offset.y, correction.offset.z
+            ),
+        },
+        other => other.mode().to_string(),
+    }
+}
+
+/// One recording's inputs, read, with its magnetometer corrected.
+pub struct Prepared {
+    /// The odometry.
+    pub odometry: Trajectory,
+    /// The magnetometer samples after the correction.
+    pub mag: Vec<crate::recording::MagSample>,
+    /// What was done about the offset.
+    pub report: BiasReport,
+}
+
+/// Reads one recording's files and applies `spec` to its magnetometer
+/// (see [`crate::bias_refine::resolve_with_map`]; `auto`'s map step runs
+/// against `map` with `params`).
+pub fn prepare(
+    entry: &ManifestEntry,
+    spec: &MagBias,
+    map: &MagneticMap,
+    params: &Params,
+    options: &BiasOptions,
+) -> Result<Prepared> {
+    let odometry = tum::read_tum(&entry.odometry)?;
+    let mag = mag_csv::read_mag(&entry.mag)?;
+    let (mag, report) = crate::bias_refine::resolve_with_map(
+        spec,
+        map,
+        params,
+        &odometry,
+        &mag,
+        &entry.body_from_mag,
+        &entry.mag,
+        options,
+    )
+    .map_err(|e| match e {
+        Error::Param { field, reason } if field == "mag" => Error::input(&entry.mag, reason),
+        other => other,
+    })?;
+    Ok(Prepared {
+        odometry,
+        mag,
+        report,
+    })
+}
+
+/// Localizes one recording into `out` with its magnetometer as is (no
+/// offset correction), streaming chunks of windows into a temporary file
+/// that is renamed into place once complete.
 pub fn locate_recording(
     backend: &dyn BatchLocalizer,
     entry: &ManifestEntry,
@@ -292,17 +396,32 @@ pub fn locate_recording(
     chunk_windows: usize,
     progress: &dyn Progress,
 ) -> Result<()> {
+    let prepared = Prepared {
+        odometry: tum::read_tum(&entry.odometry)?,
+        mag: mag_csv::read_mag(&entry.mag)?,
+        report: BiasReport::none(MagBias::None.mode()),
+    };
+    locate_prepared(backend, entry, &prepared, out, chunk_windows, progress)
+}
+
+/// Localizes a prepared recording into `out`, streaming chunks of windows
+/// into a temporary file that is renamed into place once complete.
+pub fn locate_prepared(
+    backend: &dyn BatchLocalizer,
+    entry: &ManifestEntry,
+    prepared: &Prepared,
+    out: &Path,
+    chunk_windows: usize,
+    progress: &dyn Progress,
+) -> Result<()> {
     let params = *backend.localizer().params();
-    let odometry = tum::read_tum(&entry.odometry)?;
-    let mag = mag_csv::read_mag(&entry.mag)?;
     let recording = Recording::new(
-        &odometry,
-        &mag,
+        &prepared.odometry,
+        &prepared.mag,
         &entry.body_from_mag,
         params.lambda,
         &entry.mag,
     )?;
-    drop(mag);
     recording.require_windows(&params.windows())?;
     write_atomic(out, |w| {
         results::write_header(w).map_err(|e| Error::io(out, e))?;
@@ -350,6 +469,7 @@ fn summarize_recording(
         windows: rows.len(),
         found,
         eval,
+        mag_bias: None,
     })
 }
 
@@ -359,15 +479,22 @@ fn write_summary(dir: &Path, summaries: &[RecordingSummary]) -> Result<()> {
         let io = |e| Error::io(&csv_path, e);
         writeln!(
             w,
-            "name,status,windows,found,inside,correct,recall,precision,median_translation,median_yaw_deg,error"
+            "name,status,windows,found,inside,correct,recall,precision,median_translation,median_yaw_deg,\
+             mag_bias,bias_x,bias_y,bias_z,bias_sigma_x,bias_sigma_y,bias_sigma_z,error"
         )
         .map_err(io)?;
         for s in summaries {
             let e = s.eval.as_ref();
+            let b = s.mag_bias.as_ref();
+            let vec3 = |v: Option<[f64; 3]>| {
+                v.map_or(",,".to_string(), |v| {
+                    format!("{:.4},{:.4},{:.4}", v[0], v[1], v[2])
+                })
+            };
             let num = |v: Option<String>| v.unwrap_or_default();
             writeln!(
                 w,
-                "{},{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                 s.name,
                 s.status,
                 s.windows,
@@ -378,6 +505,9 @@ fn write_summary(dir: &Path, summaries: &[RecordingSummary]) -> Result<()> {
                 num(e.map(|e| format!("{:.4}", e.precision))),
                 num(e.map(|e| format!("{:.4}", e.translation.median))),
                 num(e.map(|e| format!("{:.4}", e.yaw_deg.median))),
+                b.map_or(String::new(), |b| format!("{}:{}", b.mode, b.status)),
+                vec3(b.and_then(|b| b.offset)),
+                vec3(b.and_then(|b| b.sigma)),
                 csv_quote(s.error.as_deref().unwrap_or("")),
             )
             .map_err(io)?;

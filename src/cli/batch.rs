@@ -1,12 +1,13 @@
 //! `maght batch`: many recordings against one map.
 
-use super::common::{ParamArgs, Ui, set_jobs};
+use super::common::{DEFAULT_MAG_BIAS, ParamArgs, Ui, parse_mag_bias, set_jobs};
 use anyhow::Result;
 use clap::Args;
 use indicatif::ProgressBar;
 use maght::batch::{BatchOptions, Progress, read_manifest, run_batch};
 use maght::eval::EvalOptions;
 use maght::io::{map_csv, tum};
+use maght::mag_bias::{BiasOptions, MagBias};
 use maght::{Backend, Localizer};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -17,7 +18,7 @@ pub struct BatchArgs {
     /// Magnetic map CSV.
     #[arg(long)]
     pub map: PathBuf,
-    /// Manifest CSV: `name,odometry,mag,ground_truth[,body_from_mag]`.
+    /// Manifest CSV: `name,odometry,mag,ground_truth[,body_from_mag][,mag_bias]`.
     #[arg(long)]
     pub manifest: PathBuf,
     /// Output folder: `<name>.csv` per recording, `summary.csv`, `summary.json`.
@@ -38,6 +39,10 @@ pub struct BatchArgs {
     /// Stop at the first recording that fails.
     #[arg(long)]
     pub fail_fast: bool,
+    /// Magnetometer offset of recordings whose manifest row has no
+    /// `mag_bias`: none, auto, bx,by,bz (µT) or a BIAS.json (as `locate`).
+    #[arg(long, default_value = DEFAULT_MAG_BIAS, value_parser = parse_mag_bias)]
+    pub mag_bias: MagBias,
     #[command(flatten)]
     pub params: ParamArgs,
 }
@@ -91,6 +96,11 @@ pub fn run(args: BatchArgs, ui: &Ui) -> Result<std::process::ExitCode> {
         resume: args.resume,
         fail_fast: args.fail_fast,
         eval: EvalOptions::default(),
+        mag_bias: args.mag_bias.clone(),
+        bias_options: BiasOptions {
+            soft_iron: true,
+            ..Default::default()
+        },
     };
     let summaries = run_batch(
         backend.localizer.as_ref(),
@@ -111,6 +121,13 @@ pub fn run(args: BatchArgs, ui: &Ui) -> Result<std::process::ExitCode> {
         start.elapsed().as_secs_f64(),
         args.out.join("summary.csv").display()
     ));
+    for s in &summaries {
+        if let Some(b) = &s.mag_bias {
+            if b.status != "none" {
+                ui.info(format!("{}: {}", s.name, b.describe()));
+            }
+        }
+    }
     for f in &failed {
         ui.info(format!(
             "failed: {}: {}",
