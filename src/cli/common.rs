@@ -315,3 +315,53 @@ pub fn describe(e: &anyhow::Error) -> String {
     }
     parts.join(": ")
 }
+
+/// Parses `--mag-bias`: `none`, `auto`, `bx,by,bz` (µT) or the path of a
+/// BIAS.json written by `maght mag-calibrate`.
+pub fn parse_mag_bias(text: &str) -> Result<maght::mag_bias::MagBias, String> {
+    maght::io::bias::parse_mag_bias(text, Path::new(""))
+}
+
+/// The default of `--mag-bias` (see the README's `--mag-bias` section for
+/// the measurements behind it).
+pub const DEFAULT_MAG_BIAS: &str = "auto";
+
+/// Applies `spec` to one recording's magnetometer samples and says what was
+/// done on stderr.
+#[allow(clippy::too_many_arguments)]
+pub fn correct_mag(
+    spec: &maght::mag_bias::MagBias,
+    map: &maght::MagneticMap,
+    params: &Params,
+    odometry: &maght::trajectory::Trajectory,
+    mag: &[maght::recording::MagSample],
+    body_from_mag: &UnitQuaternion<f64>,
+    mag_path: &Path,
+    ui: &Ui,
+) -> Result<(
+    Vec<maght::recording::MagSample>,
+    maght::mag_bias::BiasReport,
+)> {
+    let options = maght::mag_bias::BiasOptions {
+        soft_iron: true,
+        ..Default::default()
+    };
+    let (mag, report) = maght::bias_refine::resolve_with_map(
+        spec,
+        map,
+        params,
+        odometry,
+        mag,
+        body_from_mag,
+        mag_path,
+        &options,
+    )
+    .map_err(|e| match e {
+        maght::Error::Param { field, reason } if field == "mag" => {
+            maght::Error::input(mag_path, reason)
+        }
+        other => other,
+    })?;
+    ui.info(format!("{}: {}", mag_path.display(), report.describe()));
+    Ok((mag, report))
+}

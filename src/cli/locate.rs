@@ -1,9 +1,13 @@
 //! `maght locate`: every window of one recording against one map.
 
-use super::common::{Method, ParamArgs, PfArgs, Ui, parse_quaternion, set_jobs};
+use super::common::{
+    DEFAULT_MAG_BIAS, Method, ParamArgs, PfArgs, Ui, correct_mag, parse_mag_bias, parse_quaternion,
+    set_jobs,
+};
 use anyhow::Result;
 use clap::Args;
 use maght::io::{mag_csv, map_csv, results, tum};
+use maght::mag_bias::MagBias;
 use maght::pf::ParticleFilter;
 use maght::recording::Recording;
 use maght::trajectory::StampedPose;
@@ -44,6 +48,14 @@ pub struct LocateArgs {
     /// Fixed body-from-magnetometer rotation as qx,qy,qz,qw [default: identity].
     #[arg(long, value_parser = parse_quaternion)]
     pub body_from_mag: Option<UnitQuaternion<f64>>,
+    /// Magnetometer offset: none; auto (estimated from the recording, hard
+    /// iron plus soft iron where the data support it; a recording that does
+    /// not determine it is used as is, with a warning); bx,by,bz (µT,
+    /// subtracted, in the frame of the samples: the body frame unless
+    /// --body-from-mag); or the path of a BIAS.json from `maght
+    /// mag-calibrate`.
+    #[arg(long, default_value = DEFAULT_MAG_BIAS, value_parser = parse_mag_bias)]
+    pub mag_bias: MagBias,
     /// Worker threads for the CPU path (0: all cores).
     #[arg(long, default_value_t = 0)]
     pub jobs: usize,
@@ -67,6 +79,16 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     let odometry = tum::read_tum(&args.odometry)?;
     let mag = mag_csv::read_mag(&args.mag)?;
     let body_from_mag = args.body_from_mag.unwrap_or_else(UnitQuaternion::identity);
+    let (mag, _) = correct_mag(
+        &args.mag_bias,
+        &map,
+        &params,
+        &odometry,
+        &mag,
+        &body_from_mag,
+        &args.mag,
+        ui,
+    )?;
     let recording = Recording::new(&odometry, &mag, &body_from_mag, params.lambda, &args.mag)?;
     let n = recording.require_windows(&params.windows())?;
     if args.method == Method::Pf {

@@ -10,6 +10,7 @@ mod demo;
 mod eval;
 mod import;
 mod locate;
+mod mag_calibrate;
 mod map_build;
 mod map_kernel;
 mod simulate;
@@ -56,6 +57,10 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Convert a public data set's recording into the file contract.
     Import(import::ImportArgs),
+    /// Estimate the magnetometer's offset (hard iron, and soft iron when the
+    /// data support it) from one recording, without ground truth or map.
+    #[command(allow_negative_numbers = true)]
+    MagCalibrate(mag_calibrate::MagCalibrateArgs),
     /// Magnetic map tools (build a map from a mapping recording).
     Map(map_build::MapArgs),
     /// Simulate a building: its map, a survey and a query recording with ground truth.
@@ -79,6 +84,7 @@ pub fn main() -> ExitCode {
         Command::Eval(args) => eval::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Import(args) => import::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Align(args) => align::run(args, &ui).map(|()| ExitCode::SUCCESS),
+        Command::MagCalibrate(args) => mag_calibrate::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Map(args) => map_build::run(args, &ui).map(|()| ExitCode::SUCCESS),
         Command::Simulate(args) => simulate::run(args, &ui).map(|()| ExitCode::SUCCESS),
     };
