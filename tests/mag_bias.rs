@@ -138,3 +138,420 @@ fn a_few_seconds_of_a_real_walk_are_insufficient() {
         "{outcome:?}"
     );
 }
+
+/// `--mag-bias auto` as `locate` runs it: the map-free estimate, then the
+/// map step against the walk's own map (built from the survey with the
+/// reference offset applied). The map fixes the up axis too, so all three
+/// axes are held to 1 µT of the reference; the errors are printed.
+#[test]
+fn auto_with_the_map_recovers_every_axis_of_the_real_walks() {
+    use maght::bias_refine::resolve_with_map;
+    use maght::io::map_csv::read_map;
+    use maght::mag_bias::MagBias;
+    println!("| walk | auto offset | reference | error | σ | windows |");
+    println!("| --- | --- | --- | --- | --- | --- |");
+    for (walk, reference) in REFERENCE {
+        let reference = Vector3::from(reference);
+        let dir = walk_dir(walk);
+        let map = read_map(&dir.join("map.csv")).unwrap();
+        let (lambda, _) =
+            maght::map::lattice::resolve_step(&map, None, maght::Params::default().lambda).unwrap();
+        let params = maght::Params {
+            lambda,
+            ..Default::default()
+        };
+        let (odo, mag) = read(walk, "odo.tum", "mag_raw.csv");
+        let (_, report) = resolve_with_map(
+            &MagBias::Auto,
+            &map,
+            &params,
+            &odo,
+            &mag,
+            &UnitQuaternion::identity(),
+            &dir.join("mag_raw.csv"),
+            &BiasOptions {
+                soft_iron: true,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(report.status, "estimated", "{walk}: {report:?}");
+        let b = Vector3::from(report.offset.unwrap());
+        let err = b - reference;
+        println!(
+            "| {walk} | {b:.2?} | {reference:.2?} | {err:+.2?} | {:.2?} | {:?} |",
+            report.sigma.unwrap(),
+            report.map_windows
+        );
+        assert!(
+            report.map_windows.is_some(),
+            "{walk}: the map step did not run: {report:?}"
+        );
+        assert!(err.amax() < 1.0, "{walk}: {b:?} vs reference {reference:?}");
+    }
+}
+
+// ---- the command line ----
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn maght(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_maght"))
+        .args(args)
+        .output()
+        .expect("the maght binary runs")
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// `locate` then `eval` on one walk's query; returns (found, correct, stderr).
+fn locate_eval(walk: &str, mag: &Path, extra: &[&str], out: &Path) -> (u64, u64, String) {
+    let dir = walk_dir(walk);
+    let results = out.join("results.csv");
+    let (map, odo) = (dir.join("map.csv"), dir.join("odo.tum"));
+    let mut args = vec![
+        "locate",
+        "--map",
+        p(&map),
+        "--odometry",
+        p(&odo),
+        "--mag",
+        p(mag),
+        "--out",
+        p(&results),
+        "--backend",
+        "cpu",
+    ];
+    args.extend_from_slice(extra);
+    let o = maght(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let json = out.join("eval.json");
+    let e = maght(&[
+        "eval",
+        "--results",
+        p(&results),
+        "--ground-truth",
+        p(&dir.join("gt.tum")),
+        "--odometry",
+        p(&dir.join("odo.tum")),
+        "--map",
+        p(&dir.join("map.csv")),
+        "--json",
+        p(&json),
+        "-q",
+    ]);
+    assert!(e.status.success(), "{}", stderr(&e));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    (
+        r["found"].as_u64().unwrap(),
+        r["correct"].as_u64().unwrap(),
+        stderr(&o),
+    )
+}
+
+#[test]
+fn locate_auto_localizes_the_raw_walk_that_none_cannot() {
+    let tmp = tempfile::tempdir().unwrap();
+    let raw = walk_dir("eight").join("mag_raw.csv");
+    let (found, _, _) = locate_eval("eight", &raw, &["--mag-bias", "none"], tmp.path());
+    assert_eq!(found, 0, "the published offset should defeat the features");
+    let (found, correct, err) = locate_eval("eight", &raw, &["--mag-bias", "auto"], tmp.path());
+    println!("{err}");
+    assert!(err.contains("estimated offset"), "{err}");
+    assert!(err.contains("fitted against the map"), "{err}");
+    assert!(
+        correct >= 20 && correct == found,
+        "found {found}, correct {correct} of 23"
+    );
+    // The default is auto.
+    let (_, correct_default, _) = locate_eval("eight", &raw, &[], tmp.path());
+    assert_eq!(correct_default, correct);
+    // Calibrated data: nothing gets worse.
+    let calibrated = walk_dir("eight").join("mag.csv");
+    let (_, c_none, _) = locate_eval("eight", &calibrated, &["--mag-bias", "none"], tmp.path());
+    let (_, c_auto, _) = locate_eval("eight", &calibrated, &["--mag-bias", "auto"], tmp.path());
+    assert!(
+        c_auto >= c_none,
+        "auto {c_auto} < none {c_none} on calibrated data"
+    );
+}
+
+#[test]
+fn a_given_offset_is_subtracted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let raw = walk_dir("eight").join("mag_raw.csv");
+    // b = −reference: the published samples minus b are mag.csv.
+    let (found, correct, err) =
+        locate_eval("eight", &raw, &["--mag-bias", "13.5,0.9,-1.2"], tmp.path());
+    assert!(err.contains("given offset (13.50, 0.90, -1.20)"), "{err}");
+    assert_eq!((found, correct), (23, 23));
+}
+
+#[test]
+fn bad_mag_bias_values_are_usage_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = walk_dir("eight");
+    for bad in ["sometimes", "1,2", "1,x,3", "1,2,NaN"] {
+        let o = maght(&[
+            "locate",
+            "--map",
+            p(&dir.join("map.csv")),
+            "--odometry",
+            p(&dir.join("odo.tum")),
+            "--mag",
+            p(&dir.join("mag_raw.csv")),
+            "--out",
+            p(&tmp.path().join("r.csv")),
+            "--mag-bias",
+            bad,
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {}", stderr(&o));
+        assert!(stderr(&o).contains("--mag-bias"), "{bad}: {}", stderr(&o));
+        assert!(!tmp.path().join("r.csv").exists());
+    }
+}
+
+/// A straight 20 m walk with a hand's sway: windows to localize, but no turn
+/// to calibrate on.
+fn straight_walk(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let odo = dir.join("straight.tum");
+    let mag = dir.join("straight_mag.csv");
+    let mut o = String::new();
+    let mut m = String::from("t,mx,my,mz\n");
+    for i in 0..600 {
+        let t = i as f64 / 30.0;
+        let q =
+            UnitQuaternion::from_euler_angles(0.02 * (1.9 * t).sin(), 0.02 * (1.3 * t).sin(), 0.3);
+        let c = q.coords;
+        o.push_str(&format!(
+            "{t:.4} {:.4} 0.0 0.0 {} {} {} {}\n",
+            t, c.x, c.y, c.z, c.w
+        ));
+        let field = q.inverse() * Vector3::new(14.0 + (0.7 * t).sin(), 2.0, -42.0);
+        let y = field + Vector3::new(20.0, -5.0, 3.0);
+        m.push_str(&format!("{t:.4},{:.4},{:.4},{:.4}\n", y.x, y.y, y.z));
+    }
+    std::fs::write(&odo, o).unwrap();
+    std::fs::write(&mag, m).unwrap();
+    (odo, mag)
+}
+
+#[test]
+fn auto_on_a_straight_walk_warns_and_uses_no_correction() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (odo, mag) = straight_walk(tmp.path());
+    let map = walk_dir("eight").join("map.csv");
+    let run = |bias: &str, out: &str| {
+        maght(&[
+            "locate",
+            "--map",
+            p(&map),
+            "--odometry",
+            p(&odo),
+            "--mag",
+            p(&mag),
+            "--out",
+            p(&tmp.path().join(out)),
+            "--backend",
+            "cpu",
+            "--mag-bias",
+            bias,
+        ])
+    };
+    let auto = run("auto", "auto.csv");
+    assert!(auto.status.success(), "{}", stderr(&auto));
+    let err = stderr(&auto);
+    assert!(
+        err.contains("WARNING: the recording does not determine the offset"),
+        "{err}"
+    );
+    assert!(err.contains("NO correction applied"), "{err}");
+    let none = run("none", "none.csv");
+    assert!(none.status.success(), "{}", stderr(&none));
+    assert_eq!(
+        std::fs::read(tmp.path().join("auto.csv")).unwrap(),
+        std::fs::read(tmp.path().join("none.csv")).unwrap(),
+        "an insufficient auto must be exactly none"
+    );
+}
+
+#[test]
+fn mag_calibrate_writes_a_bias_json_that_locate_reads() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = walk_dir("eight");
+    let bias = tmp.path().join("BIAS.json");
+    let o = maght(&[
+        "mag-calibrate",
+        "--odometry",
+        p(&dir.join("odo.tum")),
+        "--mag",
+        p(&dir.join("mag_raw.csv")),
+        "--out",
+        p(&bias),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    println!("{err}");
+    // A level walk: the soft-iron check says no.
+    assert!(
+        err.contains("soft iron: not fitted, the data do not support it"),
+        "{err}"
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&bias).unwrap()).unwrap();
+    assert_eq!(j["format"], "maght-mag-bias 1");
+    assert!(j["soft_iron"].is_null());
+    let b: Vec<f64> = j["offset"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!(
+        (b[0] - 13.5).abs() < 1.5 && (b[2] + 1.2).abs() < 1.5,
+        "{b:?}"
+    );
+    assert_eq!(j["observability"][1], "unobserved");
+    // Read back by --mag-bias PATH.
+    let (found, _, err) = locate_eval(
+        "eight",
+        &dir.join("mag_raw.csv"),
+        &["--mag-bias", p(&bias)],
+        tmp.path(),
+    );
+    assert!(
+        err.contains("given offset") && err.contains("BIAS.json"),
+        "{err}"
+    );
+    let _ = found;
+}
+
+#[test]
+fn mag_calibrate_on_a_too_short_or_straight_recording_says_so_and_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (odo, mag) = straight_walk(tmp.path());
+    let out = tmp.path().join("BIAS.json");
+    let o = maght(&[
+        "mag-calibrate",
+        "--odometry",
+        p(&odo),
+        "--mag",
+        p(&mag),
+        "--out",
+        p(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("cannot estimate the magnetometer offset"),
+        "{err}"
+    );
+    assert!(
+        err.contains("straight_mag.csv"),
+        "the error names the file: {err}"
+    );
+    assert!(!out.exists());
+    // Writing over an input is refused.
+    let o = maght(&[
+        "mag-calibrate",
+        "--odometry",
+        p(&odo),
+        "--mag",
+        p(&mag),
+        "--out",
+        p(&mag),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
+
+#[test]
+fn batch_takes_a_mag_bias_column_and_reports_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = walk_dir("eight");
+    let manifest = tmp.path().join("runs.csv");
+    let (odo, raw, gt) = (
+        dir.join("odo.tum"),
+        dir.join("mag_raw.csv"),
+        dir.join("gt.tum"),
+    );
+    std::fs::write(
+        &manifest,
+        format!(
+            "name,odometry,mag,ground_truth,mag_bias\n\
+             default,{o},{m},{g},\n\
+             auto,{o},{m},{g},auto\n\
+             given,{o},{m},{g},\"13.5,0.9,-1.2\"\n",
+            o = p(&odo),
+            m = p(&raw),
+            g = p(&gt)
+        ),
+    )
+    .unwrap();
+    let out = tmp.path().join("out");
+    let o = maght(&[
+        "batch",
+        "--map",
+        p(&dir.join("map.csv")),
+        "--manifest",
+        p(&manifest),
+        "--out",
+        p(&out),
+        "--backend",
+        "cpu",
+        "--mag-bias",
+        "none",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let row = |i: usize| &s[i];
+    assert_eq!(row(0)["mag_bias"]["status"], "none");
+    assert_eq!(row(0)["found"], 0);
+    assert_eq!(row(1)["mag_bias"]["status"], "estimated");
+    assert!(row(1)["mag_bias"]["sigma"].is_array());
+    assert!(row(1)["eval"]["correct"].as_u64().unwrap() >= 20);
+    assert_eq!(row(2)["mag_bias"]["status"], "given");
+    assert_eq!(row(2)["eval"]["correct"], 23);
+    let csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert!(
+        csv.lines()
+            .next()
+            .unwrap()
+            .contains("mag_bias,bias_x,bias_y,bias_z"),
+        "{csv}"
+    );
+    assert!(csv.contains("auto:estimated"), "{csv}");
+    // A bad value names the manifest line.
+    std::fs::write(
+        &manifest,
+        format!(
+            "name,odometry,mag,ground_truth,mag_bias\na,{},{},,often\n",
+            p(&odo),
+            p(&raw)
+        ),
+    )
+    .unwrap();
+    let o = maght(&[
+        "batch",
+        "--map",
+        p(&dir.join("map.csv")),
+        "--manifest",
+        p(&manifest),
+        "--out",
+        p(&tmp.path().join("out2")),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("runs.csv:2") && stderr(&o).contains("mag_bias"),
+        "{}",
+        stderr(&o)
+    );
+}
