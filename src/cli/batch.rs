@@ -40,7 +40,8 @@ pub struct BatchArgs {
     #[arg(long)]
     pub fail_fast: bool,
     /// Magnetometer offset of recordings whose manifest row has no
-    /// `mag_bias`: none, auto, bx,by,bz (µT) or a BIAS.json (as `locate`).
+    /// `mag_bias`: auto, auto-map-free, none, bx,by,bz (µT) or a BIAS.json
+    /// (as `locate`).
     #[arg(long, default_value = DEFAULT_MAG_BIAS, value_parser = parse_mag_bias)]
     pub mag_bias: MagBias,
     #[command(flatten)]

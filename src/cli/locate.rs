@@ -48,12 +48,12 @@ pub struct LocateArgs {
     /// Fixed body-from-magnetometer rotation as qx,qy,qz,qw [default: identity].
     #[arg(long, value_parser = parse_quaternion)]
     pub body_from_mag: Option<UnitQuaternion<f64>>,
-    /// Magnetometer offset: none; auto (estimated from the recording, hard
-    /// iron plus soft iron where the data support it; a recording that does
-    /// not determine it is used as is, with a warning); bx,by,bz (µT,
-    /// subtracted, in the frame of the samples: the body frame unless
-    /// --body-from-mag); or the path of a BIAS.json from `maght
-    /// mag-calibrate`.
+    /// Magnetometer offset: auto (estimated from the recording itself, then
+    /// fitted against the map; a recording that does not determine it is
+    /// used as is, with a warning); auto-map-free (the first step only);
+    /// none; bx,by,bz (µT, subtracted, in the frame of the samples: the body
+    /// frame unless --body-from-mag); or the path of a BIAS.json from `maght
+    /// mag-calibrate`. See the README's `--mag-bias` section.
     #[arg(long, default_value = DEFAULT_MAG_BIAS, value_parser = parse_mag_bias)]
     pub mag_bias: MagBias,
     /// Worker threads for the CPU path (0: all cores).
