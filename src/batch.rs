@@ -210,16 +210,122 @@ impl Progress for Silent {
 
 /// The configuration recorded in `DIR/batch.json`, compared on `--resume`
 /// so that results made with another map or other parameters are never
-/// mixed into a run.
+/// mixed into a run. The map is known by a hash of its content (not its
+/// path or size: the same map by another path resumes, a replaced map of
+/// equal size does not), and each finished recording by a hash of the map,
+/// the parameters and its own input files ([`recording_key`]).
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 struct BatchConfig {
+    /// The map's path, for the reader (not compared).
     map: String,
-    map_bytes: u64,
+    /// xxh3-128 of the map file's bytes, in hex.
+    map_hash: String,
     params: Params,
+    /// The key of each recording whose results file is complete.
+    #[serde(default)]
+    recordings: std::collections::BTreeMap<String, String>,
+}
+
+/// The files of one batch output folder that are not a recording's.
+const OWN_FILES: [&str; 3] = ["batch.json", "summary.csv", "summary.json"];
+
+/// Checks, before any work, that no output of the batch in `dir` is one of
+/// its inputs (the map, the manifest, a recording's files): a recording
+/// named so that `DIR/<name>.csv` is an input file is an error naming its
+/// manifest line. Every output must be a regular file or absent; `dir`
+/// must be a folder or absent, in a folder that exists.
+pub fn check_outputs(
+    dir: &Path,
+    map_path: &Path,
+    manifest: &Path,
+    entries: &[ManifestEntry],
+) -> Result<()> {
+    use crate::io::guard::{check_output, same_file};
+    match std::fs::metadata(dir) {
+        Ok(m) if m.is_dir() => {}
+        Ok(_) => return Err(Error::input(dir, "output folder is not a folder")),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            // Made by the run; its own folder must exist and be writable.
+            check_output(dir)?;
+        }
+        Err(e) => return Err(Error::io(dir, e)),
+    }
+    let mut inputs: Vec<(String, &Path)> = vec![
+        ("the map".into(), map_path),
+        ("the manifest".into(), manifest),
+    ];
+    for e in entries {
+        let what = |col: &str| format!("the {col} of '{}' (line {})", e.name, e.line);
+        inputs.push((what("odometry"), e.odometry.as_path()));
+        inputs.push((what("mag"), e.mag.as_path()));
+        if let Some(gt) = &e.ground_truth {
+            inputs.push((what("ground_truth"), gt.as_path()));
+        }
+    }
+    let dir_exists = dir.is_dir();
+    let outputs = OWN_FILES.iter().map(|f| (None, dir.join(f))).chain(
+        entries
+            .iter()
+            .map(|e| (Some(e), dir.join(format!("{}.csv", e.name)))),
+    );
+    for (entry, out) in outputs {
+        for (what, input) in &inputs {
+            if same_file(&out, input) {
+                let message = format!(
+                    "the output {} would be {what}; refusing to overwrite an input",
+                    out.display()
+                );
+                return Err(match entry {
+                    Some(e) => Error::parse(manifest, e.line, message),
+                    None => Error::input(&out, message),
+                });
+            }
+        }
+        if dir_exists {
+            check_output(&out)?;
+        }
+    }
+    Ok(())
+}
+
+/// The hash of a file's bytes (xxh3-128, hex).
+fn file_hash(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    Ok(format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes)))
+}
+
+/// What a recording's results depend on, hashed: the map (its hash), the
+/// parameters, the recording's name, its odometry and magnetometer files'
+/// bytes and its rotation. Equal keys mean equal results.
+fn recording_key(config: &BatchConfig, entry: &ManifestEntry) -> Result<String> {
+    let mut h = xxhash_rust::xxh3::Xxh3::new();
+    h.update(config.map_hash.as_bytes());
+    let params = serde_json::to_string(&config.params).map_err(|e| Error::Json {
+        what: "the parameters".into(),
+        source: e,
+    })?;
+    for part in [params.as_bytes(), entry.name.as_bytes()] {
+        h.update(&(part.len() as u64).to_le_bytes());
+        h.update(part);
+    }
+    for path in [&entry.odometry, &entry.mag] {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        h.update(&(bytes.len() as u64).to_le_bytes());
+        h.update(&bytes);
+    }
+    for v in entry.body_from_mag.coords.iter() {
+        h.update(&v.to_le_bytes());
+    }
+    Ok(format!("{:032x}", h.digest128()))
 }
 
 /// Runs a batch on `backend`. Returns the summary rows (also written to
 /// `summary.csv` and `summary.json`).
+///
+/// With `resume`, a recording is skipped only when its results file exists
+/// and its key ([`recording_key`]) is the one recorded when that file was
+/// written; every other one is localized again. Temporary files left by an
+/// interrupted run are removed first.
 pub fn run_batch(
     backend: &dyn BatchLocalizer,
     map: &MagneticMap,
@@ -230,25 +336,40 @@ pub fn run_batch(
 ) -> Result<Vec<RecordingSummary>> {
     let dir = &options.out_dir;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    for name in OWN_FILES
+        .iter()
+        .map(|f| f.to_string())
+        .chain(entries.iter().map(|e| format!("{}.csv", e.name)))
+    {
+        crate::io::guard::remove_stale_temps(&dir.join(name));
+    }
     let params = *backend.localizer().params();
-    let config = BatchConfig {
+    let mut config = BatchConfig {
         map: map_path.display().to_string(),
-        map_bytes: std::fs::metadata(map_path).map(|m| m.len()).unwrap_or(0),
+        map_hash: file_hash(map_path)?,
         params,
+        recordings: Default::default(),
     };
     let config_path = dir.join("batch.json");
     if options.resume && config_path.exists() {
         let old: BatchConfig = std::fs::read_to_string(&config_path)
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok())
-            .ok_or_else(|| Error::input(&config_path, "unreadable batch configuration"))?;
-        if old != config {
+            .ok_or_else(|| {
+                Error::input(
+                    &config_path,
+                    "unreadable batch configuration (or one written by an older maght); \
+                     run without --resume to start again",
+                )
+            })?;
+        if old.map_hash != config.map_hash || old.params != config.params {
             return Err(Error::input(
                 &config_path,
                 "this folder holds results made with another map or other parameters; \
                  use a new --out, or run without --resume to overwrite",
             ));
         }
+        config.recordings = old.recordings;
     }
     write_json(&config_path, &config)?;
 
@@ -256,11 +377,21 @@ pub fn run_batch(
     for (i, entry) in entries.iter().enumerate() {
         progress.recording(&entry.name, i, entries.len());
         let out = dir.join(format!("{}.csv", entry.name));
-        let outcome = if options.resume && out.exists() {
-            Ok(())
-        } else {
-            locate_recording(backend, entry, &out, options.chunk_windows, progress)
-        };
+        let outcome = recording_key(&config, entry).and_then(|key| {
+            let done =
+                options.resume && out.exists() && config.recordings.get(&entry.name) == Some(&key);
+            if done {
+                return Ok(());
+            }
+            // Forgotten before the file is replaced, recorded once it is
+            // complete: an interruption in between leaves no stale key.
+            if config.recordings.remove(&entry.name).is_some() {
+                write_json(&config_path, &config)?;
+            }
+            locate_recording(backend, entry, &out, options.chunk_windows, progress)?;
+            config.recordings.insert(entry.name.clone(), key);
+            write_json(&config_path, &config)
+        });
         let summary =
             match outcome.and_then(|()| summarize_recording(entry, &out, map, &options.eval)) {
                 Ok(s) => s,
@@ -295,12 +426,13 @@ pub fn locate_recording(
     let params = *backend.localizer().params();
     let odometry = tum::read_tum(&entry.odometry)?;
     let mag = mag_csv::read_mag(&entry.mag)?;
-    let recording = Recording::new(
+    let recording = Recording::from_files(
         &odometry,
+        &entry.odometry,
         &mag,
+        &entry.mag,
         &entry.body_from_mag,
         params.lambda,
-        &entry.mag,
     )?;
     drop(mag);
     recording.require_windows(&params.windows())?;
@@ -355,7 +487,10 @@ fn summarize_recording(
 
 fn write_summary(dir: &Path, summaries: &[RecordingSummary]) -> Result<()> {
     let csv_path = dir.join("summary.csv");
-    write_atomic(&csv_path, |w| {
+    let json_path = dir.join("summary.json");
+    // Both summaries or neither.
+    let mut staged = crate::io::guard::Staged::new();
+    staged.write(&csv_path, |w| {
         let io = |e| Error::io(&csv_path, e);
         writeln!(
             w,
@@ -384,7 +519,8 @@ fn write_summary(dir: &Path, summaries: &[RecordingSummary]) -> Result<()> {
         }
         Ok(())
     })?;
-    write_json(&dir.join("summary.json"), &summaries)
+    staged.write(&json_path, crate::io::json_writer(&json_path, &summaries)?)?;
+    staged.commit()
 }
 
 /// Quotes a CSV field when it needs it.

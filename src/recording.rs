@@ -90,16 +90,28 @@ pub struct Window {
     pub measurements: Vec<Measurement>,
 }
 
+/// The most windows one recording is cut into: beyond it the stride is
+/// far too small for the path (`--stride 1e-9`), and the results alone
+/// would not fit in memory.
+pub const MAX_WINDOWS: usize = 10_000_000;
+
 /// A recording placed in its odometry frame `a`, ready to be cut into windows.
 #[derive(Debug, Clone)]
 pub struct Recording {
     /// The samples inside the odometry span, in time order.
     pub samples: Vec<PlacedSample>,
-    /// Measurements of the λ bins, indexed by bin (`None` for an empty bin).
-    bins: Vec<Option<Measurement>>,
+    /// Measurements of the non-empty λ bins, as (bin index, measurement)
+    /// in increasing bin order: sparse, so that memory follows the number
+    /// of samples, not the path length over λ (a pose far away would
+    /// otherwise ask for billions of empty bins).
+    bins: Vec<(u64, Measurement)>,
     lambda: f64,
     /// Where the magnetometer data came from, for error messages.
     source: PathBuf,
+    /// Where the odometry came from, when known, for error messages.
+    odometry_source: Option<PathBuf>,
+    /// The odometry's own path length over its whole span (m).
+    odometry_path: f64,
 }
 
 impl Recording {
@@ -115,6 +127,37 @@ impl Recording {
         body_from_mag: &UnitQuaternion<f64>,
         lambda: f64,
         source: &Path,
+    ) -> Result<Recording> {
+        Self::build(odometry, mag, body_from_mag, lambda, source, None)
+    }
+
+    /// Like [`Recording::new`], with the odometry's file too, so that an
+    /// error caused by the odometry (too short, no time overlap) names it.
+    pub fn from_files(
+        odometry: &Trajectory,
+        odometry_source: &Path,
+        mag: &[MagSample],
+        mag_source: &Path,
+        body_from_mag: &UnitQuaternion<f64>,
+        lambda: f64,
+    ) -> Result<Recording> {
+        Self::build(
+            odometry,
+            mag,
+            body_from_mag,
+            lambda,
+            mag_source,
+            Some(odometry_source),
+        )
+    }
+
+    fn build(
+        odometry: &Trajectory,
+        mag: &[MagSample],
+        body_from_mag: &UnitQuaternion<f64>,
+        lambda: f64,
+        source: &Path,
+        odometry_source: Option<&Path>,
     ) -> Result<Recording> {
         let mut samples = Vec::with_capacity(mag.len());
         let mut path = 0.0;
@@ -135,17 +178,43 @@ impl Recording {
         }
         if samples.is_empty() {
             let (t0, t1) = odometry.span().unwrap_or((f64::NAN, f64::NAN));
-            return Err(Error::input(
-                source,
-                format!("no magnetometer sample lies within the odometry's time span [{t0}, {t1}]"),
-            ));
+            let (m0, m1) = match (mag.first(), mag.last()) {
+                (Some(a), Some(b)) => (a.t, b.t),
+                _ => (f64::NAN, f64::NAN),
+            };
+            // Both files are named: either may be the wrong one.
+            let message = match odometry_source {
+                Some(odo) => format!(
+                    "no magnetometer sample (time span [{m0}, {m1}]) lies within the time span \
+                     [{t0}, {t1}] of the odometry {}",
+                    odo.display()
+                ),
+                None => format!(
+                    "no magnetometer sample (time span [{m0}, {m1}]) lies within the \
+                     odometry's time span [{t0}, {t1}]"
+                ),
+            };
+            // The file with a single instant of data is the one at fault
+            // when there is one; else the magnetometer's.
+            let at_fault = match odometry_source {
+                Some(odo) if t0 == t1 && m0 != m1 => odo,
+                _ => source,
+            };
+            return Err(Error::input(at_fault, message));
         }
+        let odometry_path = odometry
+            .poses
+            .windows(2)
+            .map(|w| (w[1].position - w[0].position).norm())
+            .sum();
         let bins = down_sample(&samples, lambda);
         Ok(Recording {
             samples,
             bins,
             lambda,
             source: source.to_path_buf(),
+            odometry_source: odometry_source.map(Path::to_path_buf),
+            odometry_path,
         })
     }
 
@@ -166,21 +235,51 @@ impl Recording {
         if total + 1e-9 < spec.length {
             0
         } else {
-            ((total - spec.length) / spec.stride + 1e-9).floor() as usize + 1
+            // Saturates (a float-to-int cast does) for absurd strides;
+            // `require_windows` turns that into an error.
+            (((total - spec.length) / spec.stride + 1e-9).floor() as usize).saturating_add(1)
         }
     }
 
     /// Like [`Recording::window_count`], but a recording too short for a
-    /// single window is an error naming the file.
+    /// single window is an error naming the file (the odometry when its
+    /// own path is too short, else the magnetometer, whose samples cover
+    /// too little of it), and so is one of more than [`MAX_WINDOWS`]
+    /// windows.
     pub fn require_windows(&self, spec: &WindowSpec) -> Result<usize> {
         match self.window_count(spec) {
-            0 => Err(Error::input(
-                &self.source,
+            0 => {
+                let (file, whose) = match &self.odometry_source {
+                    Some(odo) if self.odometry_path + 1e-9 < spec.length => {
+                        (odo, "the odometry's path length")
+                    }
+                    _ => (
+                        &self.source,
+                        "the path length under the magnetometer samples",
+                    ),
+                };
+                Err(Error::input(
+                    file,
+                    format!(
+                        "recording too short: {whose} is {:.2} m, less than one window ({} m); \
+                         use shorter windows",
+                        if file == &self.source {
+                            self.path_length()
+                        } else {
+                            self.odometry_path
+                        },
+                        spec.length
+                    ),
+                ))
+            }
+            n if n > MAX_WINDOWS => Err(Error::param(
+                "stride",
                 format!(
-                    "recording too short: its path length is {:.2} m, less than one window ({} m); \
-                     use shorter windows",
+                    "{} m cuts the {:.1} m path of {} into {n} windows, more than the limit of \
+                     {MAX_WINDOWS}; use a larger stride",
+                    spec.stride,
                     self.path_length(),
-                    spec.length
+                    self.source.display()
                 ),
             )),
             n => Ok(n),
@@ -201,9 +300,14 @@ impl Recording {
         };
         // Bins [jλ, (j+1)λ) entirely inside [s0, s1].
         let tol = 1e-9;
-        let j0 = ((s0 / self.lambda) - tol).ceil().max(0.0) as usize;
-        let j1 = (((s1 / self.lambda) + tol).floor() as usize).min(self.bins.len());
-        let absolute: Vec<Measurement> = (j0..j1.max(j0)).filter_map(|j| self.bins[j]).collect();
+        let j0 = ((s0 / self.lambda) - tol).ceil().max(0.0) as u64;
+        let j1 = ((s1 / self.lambda) + tol).floor().max(0.0) as u64;
+        let first_bin = self.bins.partition_point(|(j, _)| *j < j0);
+        let end_bin = self.bins.partition_point(|(j, _)| *j < j1);
+        let absolute: Vec<Measurement> = self.bins[first_bin..end_bin.max(first_bin)]
+            .iter()
+            .map(|(_, m)| *m)
+            .collect();
         let origin = if absolute.is_empty() {
             Vector3::zeros()
         } else {
@@ -232,25 +336,41 @@ impl Recording {
     }
 }
 
-/// Mean position and field of the samples in each path-length bin of width λ.
-fn down_sample(samples: &[PlacedSample], lambda: f64) -> Vec<Option<Measurement>> {
-    let total = samples.last().map_or(0.0, |s| s.path);
-    let n_bins = (total / lambda).floor() as usize + 1;
-    let mut sums = vec![(Vector3::zeros(), Vector3::zeros(), 0usize); n_bins];
-    for s in samples {
-        let j = ((s.path / lambda).floor() as usize).min(n_bins - 1);
-        sums[j].0 += s.position;
-        sums[j].1 += s.field;
-        sums[j].2 += 1;
-    }
-    sums.into_iter()
-        .map(|(p, m, n)| {
-            (n > 0).then(|| Measurement {
+/// Mean position and field of the samples in each non-empty path-length
+/// bin of width λ, in bin order (the samples' path lengths never decrease).
+fn down_sample(samples: &[PlacedSample], lambda: f64) -> Vec<(u64, Measurement)> {
+    let mut bins: Vec<(u64, Measurement)> = Vec::new();
+    let mut current: Option<(u64, Vector3<f64>, Vector3<f64>, usize)> = None;
+    let flush = |bins: &mut Vec<(u64, Measurement)>,
+                 (j, p, m, n): (u64, Vector3<f64>, Vector3<f64>, usize)| {
+        bins.push((
+            j,
+            Measurement {
                 position: p / n as f64,
                 field: m / n as f64,
-            })
-        })
-        .collect()
+            },
+        ));
+    };
+    for s in samples {
+        let j = (s.path / lambda).floor().max(0.0) as u64;
+        match &mut current {
+            Some((cj, p, m, n)) if *cj == j => {
+                *p += s.position;
+                *m += s.field;
+                *n += 1;
+            }
+            _ => {
+                if let Some(done) = current.take() {
+                    flush(&mut bins, done);
+                }
+                current = Some((j, s.position, s.field, 1));
+            }
+        }
+    }
+    if let Some(done) = current {
+        flush(&mut bins, done);
+    }
+    bins
 }
 
 #[cfg(test)]

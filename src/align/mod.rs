@@ -198,10 +198,21 @@ impl AlignOptions {
             within("probe_length", l, 0.0, MAX_PROBE_LENGTH)?;
         }
         at_least("probes", self.probes, 1)?;
+        if self.probes > MAX_PROBES {
+            // Each probe is a walk with its own windows and votes: far
+            // more than this is an allocation failure, not an alignment.
+            return Err(Error::param(
+                "probes",
+                format!("must be at most {MAX_PROBES}, got {}", self.probes),
+            ));
+        }
         at_least("min_agreeing", self.min_agreeing, 1)?;
         at_least("max_refine_points", self.max_refine_points, 4)
     }
 }
+
+/// The most probes one alignment cuts from map B.
+pub const MAX_PROBES: usize = 100_000;
 
 /// A map ready to be aligned: its field model and a nearest-node index.
 pub struct PreparedMap {

@@ -1,7 +1,7 @@
 //! `maght align`: the transform between two magnetic maps, or the global
 //! arrangement of all the maps in a folder.
 
-use super::common::{ParamArgs, Ui, open_backend, set_jobs, write_json};
+use super::common::{ParamArgs, Ui, open_backend, set_jobs};
 use anyhow::{Context, Result};
 use clap::Args;
 use maght::align::arrange::{Arrangement, Edge, LoopCheck, arrange};
@@ -240,6 +240,20 @@ fn read_maps(args: &AlignArgs, paths: &[PathBuf], ui: &Ui) -> Result<(Vec<Prepar
     Ok((prepared, params))
 }
 
+/// Checks the outputs against the maps read (and each other) before any work.
+fn check_outputs(args: &AlignArgs, maps: &[(&str, &Path)]) -> Result<()> {
+    let mut inputs: Vec<(&str, Option<&Path>)> = maps.iter().map(|(f, p)| (*f, Some(*p))).collect();
+    inputs.push(("confidence-model", args.params.confidence_model.as_deref()));
+    super::outputs::check(
+        &inputs,
+        &[
+            ("out", Some(&args.out)),
+            ("tum-out", args.tum_out.as_deref()),
+            ("merged-out", args.merged_out.as_deref()),
+        ],
+    )
+}
+
 fn pose_line(t: &GravityTransform, stamp: f64) -> StampedPose {
     StampedPose {
         t: stamp,
@@ -256,6 +270,7 @@ fn run_pair(
     ui: &Ui,
 ) -> Result<()> {
     let start = Instant::now();
+    check_outputs(args, &[("map", path_a), ("map-b", path_b)])?;
     let (maps, params) = read_maps(args, &[path_a.to_path_buf(), path_b.to_path_buf()], ui)?;
     let params = &params;
     let [a, b]: [PreparedMap; 2] = maps
@@ -275,10 +290,11 @@ fn run_pair(
     let candidates = backend.localizer.candidates(&windows)?;
     let localize_s = t_locate.elapsed().as_secs_f64();
     let alignment = solve(&a, &b, &windows, &candidates, params, options);
+    let mut staged = super::outputs::Staged::new();
     let merged = match (&args.merged_out, alignment.a_from_b()) {
         (Some(path), Some(t)) => {
             let (map, stats) = merge(&a, &b, &t);
-            map_csv::write_map(path, &map)?;
+            super::outputs::text(&mut staged, path, |w| map_csv::write_map_to(w, &map))?;
             Some(MergedJson {
                 file: path.display().to_string(),
                 nodes: map.len(),
@@ -298,7 +314,7 @@ fn run_pair(
             .iter()
             .map(|t| pose_line(t, 0.0))
             .collect();
-        tum::write_tum(path, &poses)?;
+        super::outputs::text(&mut staged, path, |w| tum::write_tum_to(w, &poses))?;
     }
     let json = PairJson {
         alignment: &alignment,
@@ -311,7 +327,8 @@ fn run_pair(
         localize_s,
         time_s: start.elapsed().as_secs_f64(),
     };
-    write_json(&args.out, &json)?;
+    super::outputs::json(&mut staged, &args.out, &json)?;
+    staged.commit()?;
     match alignment.a_from_b() {
         Some(t) => ui.info(format!(
             "overlap: a_from_b = ({:.3}, {:.3}, {:.3}, {:.2}°), confidence {:.2}, {} of {} probes agree; \
@@ -391,6 +408,8 @@ fn run_all_pairs(args: &AlignArgs, dir: &Path, options: &AlignOptions, ui: &Ui) 
                 )
             })?,
     };
+    let inputs: Vec<(&str, &Path)> = files.iter().map(|f| ("maps", f.as_path())).collect();
+    check_outputs(args, &inputs)?;
     let (maps, params) = read_maps(args, &files, ui)?;
     let params = &params;
     let n = maps.len();
@@ -465,10 +484,11 @@ fn run_all_pairs(args: &AlignArgs, dir: &Path, options: &AlignOptions, ui: &Ui) 
         .collect();
     let arrangement: Arrangement = arrange(n, &edges, reference)?;
 
+    let mut staged = super::outputs::Staged::new();
     let merged = match &args.merged_out {
         Some(path) => {
             let (map, merged) = merge_all(&maps, &arrangement, params)?;
-            map_csv::write_map(path, &map)?;
+            super::outputs::text(&mut staged, path, |w| map_csv::write_map_to(w, &map))?;
             Some(MergedJson {
                 file: path.display().to_string(),
                 nodes: map.len(),
@@ -485,7 +505,7 @@ fn run_all_pairs(args: &AlignArgs, dir: &Path, options: &AlignOptions, ui: &Ui) 
             .enumerate()
             .filter_map(|(i, p)| p.map(|t| pose_line(&t, i as f64)))
             .collect();
-        tum::write_tum(path, &poses)?;
+        super::outputs::text(&mut staged, path, |w| tum::write_tum_to(w, &poses))?;
     }
     let loop_json = |l: &LoopCheck| LoopJson {
         a: &names[l.a],
@@ -540,7 +560,8 @@ fn run_all_pairs(args: &AlignArgs, dir: &Path, options: &AlignOptions, ui: &Ui) 
         localize_s,
         time_s: start.elapsed().as_secs_f64(),
     };
-    write_json(&args.out, &json)?;
+    super::outputs::json(&mut staged, &args.out, &json)?;
+    staged.commit()?;
     ui.info(format!(
         "{} of {n} maps arranged in the frame of {}; disconnected: {}; {:.3} s; wrote {}",
         n - json.disconnected.len(),

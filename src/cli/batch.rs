@@ -62,6 +62,7 @@ pub fn run(args: BatchArgs, ui: &Ui) -> Result<std::process::ExitCode> {
     args.params.params()?;
     let start = Instant::now();
     let entries = read_manifest(&args.manifest)?;
+    maght::batch::check_outputs(&args.out, &args.map, &args.manifest, &entries)?;
     let map = map_csv::read_map(&args.map)?;
     let params = args.params.params_for_map(&map, ui)?;
     let localizer = Localizer::new(&map, &params)?;

@@ -235,13 +235,39 @@ pub fn parse_quaternion(text: &str) -> Result<UnitQuaternion<f64>, String> {
     Ok(UnitQuaternion::from_quaternion(q))
 }
 
-/// Sets the number of worker threads for rayon (0: all cores).
+/// The most worker threads `--jobs` may ask for: four per core, and at
+/// least 256 (more only wait on each other, and spawning tens of thousands
+/// takes the system's limits and minutes).
+pub fn max_jobs() -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (4 * cores).max(256)
+}
+
+/// Sets the number of worker threads for rayon (0: all cores); a number
+/// beyond [`max_jobs`], or one the system cannot spawn, is an error of the
+/// flag `--jobs`.
 pub fn set_jobs(jobs: usize) -> Result<()> {
+    let max = max_jobs();
+    if jobs > max {
+        anyhow::bail!(maght::Error::param(
+            "jobs",
+            format!("must be at most {max} (4 threads per core, at least 256), got {jobs}"),
+        ));
+    }
     if jobs > 0 {
-        // Ignore the error raised when a pool already exists (tests calling twice).
-        let _ = rayon::ThreadPoolBuilder::new()
+        match rayon::ThreadPoolBuilder::new()
             .num_threads(jobs)
-            .build_global();
+            .build_global()
+        {
+            Ok(()) => {}
+            // A pool that already exists (tests calling twice) is kept;
+            // a pool that cannot start is the flag's fault.
+            Err(e) if e.to_string().contains("already been initialized") => {}
+            Err(e) => anyhow::bail!(maght::Error::param(
+                "jobs",
+                format!("{jobs} worker threads cannot be started: {e}"),
+            )),
+        }
     }
     Ok(())
 }

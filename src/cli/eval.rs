@@ -1,6 +1,6 @@
 //! `maght eval`: recall, precision and errors of a results file.
 
-use super::common::{Ui, write_json};
+use super::common::{Ui, flags};
 use anyhow::Result;
 use clap::Args;
 use maght::eval::{ErrorAt, EvalOptions, evaluate};
@@ -49,10 +49,6 @@ pub struct EvalArgs {
 
 /// Runs `maght eval`.
 pub fn run(args: EvalArgs, ui: &Ui) -> Result<()> {
-    let rows = results::read_results(&args.results)?;
-    let gt = tum::read_tum(&args.ground_truth)?;
-    let odo = tum::read_tum(&args.odometry)?;
-    let map = args.map.as_deref().map(map_csv::read_map).transpose()?;
     let options = EvalOptions {
         max_translation: args.max_translation,
         max_yaw: args.max_yaw_deg.to_radians(),
@@ -60,21 +56,59 @@ pub fn run(args: EvalArgs, ui: &Ui) -> Result<()> {
         inside_fraction: args.inside_fraction,
         at: args.error_at,
     };
+    options
+        .validate()
+        .map_err(|e| flags(e, &[("max_yaw", "max-yaw-deg")]))?;
+    super::outputs::check(
+        &[
+            ("results", Some(&args.results)),
+            ("ground-truth", Some(&args.ground_truth)),
+            ("odometry", Some(&args.odometry)),
+            ("map", args.map.as_deref()),
+        ],
+        &[
+            ("json", args.json.as_deref()),
+            ("per-window", args.per_window.as_deref()),
+        ],
+    )?;
+    let rows = results::read_results(&args.results)?;
+    let gt = tum::read_tum(&args.ground_truth)?;
+    let odo = tum::read_tum(&args.odometry)?;
+    let map = args.map.as_deref().map(map_csv::read_map).transpose()?;
     let (report, per_window) = evaluate(&rows, &odo, &gt, map.as_ref(), &options);
+    if report.evaluated == 0 {
+        // Zeros here would read as "the localizer found nothing", when in
+        // truth nothing could be scored.
+        let span = |t: Option<(f64, f64)>| t.map_or("none".into(), |(a, b)| format!("[{a}, {b}]"));
+        let windows = match (rows.first(), rows.last()) {
+            (Some(a), Some(b)) => format!("[{}, {}]", a.t_start, b.t_end),
+            _ => "none: the file has no windows".into(),
+        };
+        anyhow::bail!(maght::Error::input(
+            &args.results,
+            format!(
+                "no window can be scored: none lies within the time span {} of the ground truth {} \
+                 and {} of the odometry {} (windows: {windows})",
+                span(gt.span()),
+                args.ground_truth.display(),
+                span(odo.span()),
+                args.odometry.display()
+            ),
+        ));
+    }
     if !ui.quiet {
         print!("{}", report.table());
     }
+    let mut staged = super::outputs::Staged::new();
     if let Some(path) = &args.json {
-        write_json(path, &report)?;
+        super::outputs::json(&mut staged, path, &report)?;
     }
     if let Some(path) = &args.per_window {
-        maght::io::write_atomic(path, |w| {
-            let io = |e| maght::Error::io(path, e);
+        super::outputs::text(&mut staged, path, |w| {
             writeln!(
                 w,
                 "window,found,inside,correct,translation_error,yaw_error_deg"
-            )
-            .map_err(io)?;
+            )?;
             for e in &per_window {
                 let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
                 writeln!(
@@ -86,11 +120,11 @@ pub fn run(args: EvalArgs, ui: &Ui) -> Result<()> {
                     e.correct,
                     f(e.translation_error),
                     f(e.yaw_error.map(f64::to_degrees))
-                )
-                .map_err(io)?;
+                )?;
             }
             Ok(())
         })?;
     }
+    staged.commit()?;
     Ok(())
 }

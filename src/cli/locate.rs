@@ -56,6 +56,18 @@ pub struct LocateArgs {
 /// Runs `maght locate`.
 pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     set_jobs(args.jobs)?;
+    super::outputs::check(
+        &[
+            ("map", Some(&args.map)),
+            ("odometry", Some(&args.odometry)),
+            ("mag", Some(&args.mag)),
+            ("confidence-model", args.params.confidence_model.as_deref()),
+        ],
+        &[
+            ("out", Some(&args.out)),
+            ("tum-out", args.tum_out.as_deref()),
+        ],
+    )?;
     // Bad flags fail before any file is read.
     args.params.params()?;
     if args.method == Method::Pf {
@@ -67,7 +79,14 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     let odometry = tum::read_tum(&args.odometry)?;
     let mag = mag_csv::read_mag(&args.mag)?;
     let body_from_mag = args.body_from_mag.unwrap_or_else(UnitQuaternion::identity);
-    let recording = Recording::new(&odometry, &mag, &body_from_mag, params.lambda, &args.mag)?;
+    let recording = Recording::from_files(
+        &odometry,
+        &args.odometry,
+        &mag,
+        &args.mag,
+        &body_from_mag,
+        params.lambda,
+    )?;
     let n = recording.require_windows(&params.windows())?;
     if args.method == Method::Pf {
         return run_pf(&args, ui, &map, &odometry, &recording, &params, start);
@@ -99,10 +118,7 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     )?;
     bar.finish_and_clear();
     let locate_s = t_locate.elapsed().as_secs_f64();
-    results::write_results(&args.out, &out)?;
-    if let Some(path) = &args.tum_out {
-        tum::write_tum(path, &results::found_poses_in_map(&out, &odometry))?;
-    }
+    write_outputs(&args, &out, || results::found_poses_in_map(&out, &odometry))?;
     let found = out.iter().filter(|r| r.pose.is_some()).count();
     ui.info(format!(
         "found {found} of {n} windows; localization {:.3} s ({:.0} windows/s), total {:.3} s; wrote {}",
@@ -153,10 +169,7 @@ fn run_pf(
     bar.finish_and_clear();
     let locate_s = t_locate.elapsed().as_secs_f64();
     let out: Vec<WindowResult> = windows.iter().map(|w| w.result).collect();
-    results::write_results(&args.out, &out)?;
-    if let Some(path) = &args.tum_out {
-        tum::write_tum(path, &poses_at_end(&out, odometry))?;
-    }
+    write_outputs(args, &out, || poses_at_end(&out, odometry))?;
     let found = out.iter().filter(|r| r.pose.is_some()).count();
     let per_window_ms =
         windows.iter().map(|w| w.elapsed.as_secs_f64()).sum::<f64>() * 1e3 / n.max(1) as f64;
@@ -169,6 +182,24 @@ fn run_pf(
         start.elapsed().as_secs_f64(),
         args.out.display()
     ));
+    Ok(())
+}
+
+/// Writes the results and, with `--tum-out`, the poses: both or neither.
+fn write_outputs(
+    args: &LocateArgs,
+    out: &[WindowResult],
+    poses: impl FnOnce() -> Vec<StampedPose>,
+) -> Result<()> {
+    let mut staged = super::outputs::Staged::new();
+    super::outputs::text(&mut staged, &args.out, |w| {
+        results::write_results_to(w, out)
+    })?;
+    if let Some(path) = &args.tum_out {
+        let poses = poses();
+        super::outputs::text(&mut staged, path, |w| tum::write_tum_to(w, &poses))?;
+    }
+    staged.commit()?;
     Ok(())
 }
 

@@ -147,6 +147,10 @@ pub fn run(args: MapArgs, ui: &Ui) -> Result<()> {
 
 fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
     set_jobs(args.jobs)?;
+    super::outputs::check(
+        &[("poses", Some(&args.poses)), ("mag", Some(&args.mag))],
+        &[("out", Some(&args.out))],
+    )?;
     let start = Instant::now();
     let mut params = BuildParams {
         hyper: Hyper {
@@ -169,7 +173,14 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
     let mag = mag_csv::read_mag(&args.mag)?;
     let body_from_mag = args.body_from_mag.unwrap_or_else(UnitQuaternion::identity);
     // With poses in w, the placed samples (positions and fields) are in w.
-    let recording = Recording::new(&poses, &mag, &body_from_mag, params.lambda, &args.mag)?;
+    let recording = Recording::from_files(
+        &poses,
+        &args.poses,
+        &mag,
+        &args.mag,
+        &body_from_mag,
+        params.lambda,
+    )?;
     let samples = &recording.samples;
     if samples.len() < MIN_SAMPLES {
         anyhow::bail!(Error::input(
@@ -234,6 +245,19 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
                 params.max_std, built.predicted
             ),
         ));
+    }
+    if let Some(i) = built
+        .map
+        .fields
+        .iter()
+        .position(|f| !f.iter().all(|v| v.is_finite()))
+    {
+        // Never write a NaN into a map: later commands would read it as
+        // valid and every search would come back empty.
+        anyhow::bail!(Error::Internal(format!(
+            "the GP predicted a non-finite field at node {i} ({:?}); nothing written",
+            built.map.positions[i]
+        )));
     }
     map_csv::write_map(&args.out, &built.map)?;
     ui.info(format!(

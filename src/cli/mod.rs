@@ -12,6 +12,7 @@ mod import;
 mod locate;
 mod map_build;
 mod map_kernel;
+mod outputs;
 mod simulate;
 
 use clap::{Parser, Subcommand};

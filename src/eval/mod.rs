@@ -58,6 +58,33 @@ pub struct EvalOptions {
     pub at: ErrorAt,
 }
 
+impl EvalOptions {
+    /// Checks every option: thresholds and radius positive and finite, the
+    /// fraction within [0, 1] (a NaN threshold would silently score every
+    /// window wrong).
+    pub fn validate(&self) -> crate::error::Result<()> {
+        for (field, v) in [
+            ("max_translation", self.max_translation),
+            ("max_yaw", self.max_yaw),
+            ("inside_radius", self.inside_radius),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(crate::error::Error::param(
+                    field,
+                    format!("must be a positive number, got {v}"),
+                ));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.inside_fraction) {
+            return Err(crate::error::Error::param(
+                "inside_fraction",
+                format!("must be within [0, 1], got {}", self.inside_fraction),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for EvalOptions {
     fn default() -> Self {
         Self {

@@ -26,6 +26,13 @@ pub fn read_mag(path: &Path) -> Result<Vec<MagSample>> {
         ));
     }
     check_increasing_time(path, &rows)?;
+    super::check_magnitude(
+        path,
+        &rows,
+        &[(1, "mx"), (2, "my"), (3, "mz")],
+        super::MAX_FIELD,
+        "µT",
+    )?;
     Ok(rows
         .iter()
         .map(|r| MagSample {

@@ -42,6 +42,21 @@ pub fn read_map(path: &Path) -> Result<MagneticMap> {
             "the map has no nodes (only a header line)",
         ));
     }
+    super::check_magnitude(
+        path,
+        &rows,
+        &[(0, "x"), (1, "y"), (2, "z")],
+        super::MAX_COORDINATE,
+        "m",
+    )?;
+    super::check_magnitude(
+        path,
+        &rows,
+        &[(3, "mx"), (4, "my"), (5, "mz")],
+        super::MAX_FIELD,
+        "µT",
+    )?;
+    check_distinct_nodes(path, &rows)?;
     let mut map = MagneticMap {
         meta,
         ..MagneticMap::default()
@@ -66,6 +81,29 @@ pub fn read_map(path: &Path) -> Result<MagneticMap> {
         map.std = Some(std);
     }
     Ok(map)
+}
+
+/// Checks that no two nodes share a position: a lattice has one node per
+/// point, and a map of many copies of one node makes every measurement
+/// match every copy (minutes and gigabytes of identical votes).
+fn check_distinct_nodes(path: &Path, rows: &[super::NumericRow]) -> Result<()> {
+    let mut seen: rustc_hash::FxHashMap<[u64; 3], u64> = Default::default();
+    seen.reserve(rows.len());
+    for row in rows {
+        // +0.0 for -0.0, so that both spellings of the origin collide.
+        let key = [0, 1, 2].map(|i| (row.values[i] + 0.0).to_bits());
+        if let Some(first) = seen.insert(key, row.line) {
+            return Err(Error::parse(
+                path,
+                row.line,
+                format!(
+                    "node ({}, {}, {}) is already on line {first}: a lattice has one node per position",
+                    row.values[0], row.values[1], row.values[2]
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Writes a map CSV atomically (with the `std` column when the map has one).
@@ -116,7 +154,8 @@ fn read_meta(path: &Path) -> Result<MapMeta> {
     Ok(meta)
 }
 
-fn write_map_to(w: &mut dyn Write, map: &MagneticMap) -> std::io::Result<()> {
+/// Writes a map CSV (metadata line, header, nodes) to any writer.
+pub fn write_map_to(w: &mut dyn Write, map: &MagneticMap) -> std::io::Result<()> {
     let meta = &map.meta;
     if meta.lambda.is_some() || !meta.notes.is_empty() {
         write!(w, "{META_PREFIX}")?;

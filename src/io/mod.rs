@@ -8,6 +8,7 @@
 //! error messages that name the file, the line and the field.
 
 pub mod dataset;
+pub mod guard;
 pub mod import;
 pub mod kok2024;
 pub mod mag_csv;
@@ -17,8 +18,8 @@ pub mod tum;
 
 use crate::error::{Error, Result};
 use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::io::Write;
+use std::path::Path;
 
 /// One numeric data row of a table, with the 1-based line it came from.
 #[derive(Debug, Clone, PartialEq)]
@@ -226,31 +227,49 @@ pub(crate) fn check_increasing_time(path: &Path, rows: &[NumericRow]) -> Result<
 
 /// Writes a file atomically: the content goes to a temporary file in the same
 /// folder which is renamed over `path` only once everything is written, so a
-/// failed or interrupted run never leaves a partial file behind.
+/// failed or interrupted run never leaves a partial file behind. Several
+/// outputs that must appear together go through one [`guard::Staged`].
 pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let result = (|| {
-        let file = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-        let mut w = BufWriter::new(file);
-        write(&mut w)?;
-        let file = w
-            .into_inner()
-            .map_err(|e| Error::io(&tmp, e.into_error()))?;
-        file.sync_all().map_err(|e| Error::io(&tmp, e))?;
-        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    let mut staged = guard::Staged::new();
+    staged.write(path, write)?;
+    staged.commit()
+}
+
+/// The largest coordinate accepted in an input file (m): a position
+/// beyond it is a corrupt line, not a building.
+pub const MAX_COORDINATE: f64 = 1e6;
+
+/// The largest magnetic field component accepted in an input file (µT):
+/// the Earth's field is about 50 µT, and a magnetometer saturates far
+/// below this.
+pub const MAX_FIELD: f64 = 1e4;
+
+/// Checks that the values of `columns` (indices into each row, with their
+/// names) lie within ±`limit`; the error names the file, the line and the
+/// field.
+pub(crate) fn check_magnitude(
+    path: &Path,
+    rows: &[NumericRow],
+    columns: &[(usize, &str)],
+    limit: f64,
+    unit: &str,
+) -> Result<()> {
+    for row in rows {
+        for &(i, name) in columns {
+            let v = row.values[i];
+            if v.abs() > limit {
+                return Err(Error::parse(
+                    path,
+                    row.line,
+                    format!(
+                        "field '{name}': {v} {unit} is beyond the physically plausible limit of \
+                         ±{limit:e} {unit}"
+                    ),
+                ));
+            }
+        }
     }
-    result
+    Ok(())
 }
 
 /// Maps a `std::io::Error` during writing to an [`Error::Io`] on `path`.
@@ -260,13 +279,23 @@ pub(crate) fn write_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
 
 /// Writes `value` as pretty-printed JSON followed by a newline, atomically.
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
+    write_atomic(path, json_writer(path, value)?)
+}
+
+/// What [`write_json`] writes for `value`, as a writer for
+/// [`write_atomic`] or [`guard::Staged::write`].
+pub fn json_writer(
+    path: &Path,
+    value: &impl serde::Serialize,
+) -> Result<impl FnOnce(&mut dyn Write) -> Result<()>> {
     let text = serde_json::to_string_pretty(value).map_err(|e| Error::Json {
         what: path.display().to_string(),
         source: e,
     })?;
-    write_atomic(path, |w| {
+    let path = path.to_path_buf();
+    Ok(move |w: &mut dyn Write| {
         w.write_all(text.as_bytes())
             .and_then(|_| w.write_all(b"\n"))
-            .map_err(write_err(path))
+            .map_err(|e| Error::io(&path, e))
     })
 }

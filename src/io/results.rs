@@ -52,12 +52,17 @@ impl From<&WindowResult> for ResultRow {
 /// Writes the results CSV atomically.
 pub fn write_results(path: &Path, results: &[WindowResult]) -> Result<()> {
     super::write_atomic(path, |w| {
-        write_header(w).map_err(write_err(path))?;
-        for r in results {
-            write_row(w, r).map_err(write_err(path))?;
-        }
-        Ok(())
+        write_results_to(w, results).map_err(write_err(path))
     })
+}
+
+/// Writes a whole results CSV (header and rows) to any writer.
+pub fn write_results_to(w: &mut dyn Write, results: &[WindowResult]) -> std::io::Result<()> {
+    write_header(w)?;
+    for r in results {
+        write_row(w, r)?;
+    }
+    Ok(())
 }
 
 /// Writes the header line.
@@ -94,10 +99,13 @@ pub fn write_row(w: &mut dyn Write, r: &WindowResult) -> std::io::Result<()> {
     }
 }
 
-/// Reads a results CSV (extra columns are ignored).
+/// Reads a results CSV (extra columns are ignored). Windows must come in
+/// increasing order, each once (the contract's "one line per window, in
+/// window order"): a repeated row would otherwise be counted twice.
 pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
     let (_, records) = super::named_records(path, REQUIRED, "file")?;
     let mut rows = Vec::new();
+    let mut lines: Vec<u64> = Vec::new();
     for record in records {
         let record = record.map_err(|e| super::record_error(path, e))?;
         let line = record.position().map_or(0, |p| p.line());
@@ -126,6 +134,20 @@ pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
                 let v: Vec<f64> = (4..8)
                     .map(|i| parse_number(path, line, REQUIRED[i], &record[i]))
                     .collect::<Result<_>>()?;
+                for (i, &value) in v[..3].iter().enumerate() {
+                    if value.abs() > super::MAX_COORDINATE {
+                        return Err(Error::parse(
+                            path,
+                            line,
+                            format!(
+                                "field '{}': {value} m is beyond the physically plausible limit \
+                                 of ±{:e} m",
+                                REQUIRED[4 + i],
+                                super::MAX_COORDINATE
+                            ),
+                        ));
+                    }
+                }
                 Some(GravityTransform::new(v[0], v[1], v[2], v[3]))
             }
             "none" => None,
@@ -137,6 +159,18 @@ pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
                 ));
             }
         };
+        if let Some(prev) = rows.last().map(|r: &ResultRow| r.window) {
+            if window <= prev {
+                let what = match rows.iter().position(|r| r.window == window) {
+                    Some(i) => format!("window {window} already appears on line {}", lines[i]),
+                    None => format!(
+                        "window {window} comes after window {prev}: windows must be in increasing order"
+                    ),
+                };
+                return Err(Error::parse(path, line, what));
+            }
+        }
+        lines.push(line);
         rows.push(ResultRow {
             window,
             t_start,

@@ -26,6 +26,13 @@ pub fn read_tum(path: &Path) -> Result<Trajectory> {
         return Err(Error::input(path, "empty trajectory (no poses)"));
     }
     check_increasing_time(path, &rows)?;
+    super::check_magnitude(
+        path,
+        &rows,
+        &[(1, "tx"), (2, "ty"), (3, "tz")],
+        super::MAX_COORDINATE,
+        "m",
+    )?;
     let mut poses = Vec::with_capacity(rows.len());
     for row in &rows {
         let v = &row.values;
