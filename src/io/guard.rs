@@ -107,13 +107,29 @@ pub fn check_output(path: &Path) -> Result<()> {
 /// Whether two paths name the same file: the same device and inode when
 /// both exist, else the same normalised path.
 pub fn same_file(a: &Path, b: &Path) -> bool {
-    if let Ok(true) = same_file::is_same_file(a, b) {
+    if identical(a, b) {
         return true;
     }
     match (normalised(a), normalised(b)) {
         (Some(x), Some(y)) => x == y,
         _ => a == b,
     }
+}
+
+/// Device and inode from the metadata alone: opening a file to compare it
+/// (what `same_file` does) would block on a fifo.
+#[cfg(unix)]
+fn identical(a: &Path, b: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+        _ => false,
+    }
+}
+
+#[cfg(not(unix))]
+fn identical(a: &Path, b: &Path) -> bool {
+    matches!(same_file::is_same_file(a, b), Ok(true))
 }
 
 /// Checks a command's outputs before it does any work: each one alone

@@ -95,7 +95,7 @@ pub(crate) fn named_records(
         .into_records();
     let header = match records.next() {
         None => return Err(Error::input(path, format!("empty {what} (no header line)"))),
-        Some(r) => r.map_err(|e| Error::parse(path, 1, e.to_string()))?,
+        Some(r) => r.map_err(|e| csv_error(path, e))?,
     };
     let names: Vec<String> = header.iter().map(|n| n.trim().to_string()).collect();
     if names.len() < required.len() || names[..required.len()] != *required {
@@ -114,8 +114,7 @@ pub(crate) fn named_records(
 /// A record of [`named_records`] that the CSV reader could not read, as an
 /// error naming its line.
 pub(crate) fn record_error(path: &Path, e: csv::Error) -> Error {
-    let line = e.position().map_or(0, |p| p.line());
-    Error::parse(path, line, e.to_string())
+    csv_error(path, e)
 }
 
 /// Reads a whole numeric table. Returns the rows and the names of the
@@ -198,7 +197,9 @@ pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<Numer
 }
 
 fn csv_error(path: &Path, e: csv::Error) -> Error {
-    let line = e.position().map_or(0, |p| p.line());
+    // A record's position is known for every error but I/O; line 1 is the
+    // best guess where it is not.
+    let line = e.position().map_or(1, |p| p.line().max(1));
     match e.into_kind() {
         csv::ErrorKind::Io(io) => Error::io(path, io),
         csv::ErrorKind::Utf8 { err, .. } => {
