@@ -97,14 +97,17 @@ fn check<T>(path: &Path, outcome: maght::Result<T>) -> Result<(), TestCaseError>
     Ok(())
 }
 
+/// A reader's name, its file generator and its check.
+type Reader = (
+    &'static str,
+    BoxedStrategy<Vec<u8>>,
+    fn(&Path) -> Result<(), TestCaseError>,
+);
+
 /// Runs `cases` generated files through every reader.
 fn fuzz(cases: u32) {
     let dir = tempfile::tempdir().unwrap();
-    let readers: Vec<(
-        &str,
-        BoxedStrategy<Vec<u8>>,
-        fn(&Path) -> Result<(), TestCaseError>,
-    )> = vec![
+    let readers: Vec<Reader> = vec![
         ("map.csv", file("x,y,z,mx,my,mz", ",", 7).boxed(), |p| {
             check(p, map_csv::read_map(p))
         }),

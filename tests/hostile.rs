@@ -192,9 +192,12 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     out
 }
 
+/// One row: its name and how it prepares its run.
+type Row<'a> = (&'a str, &'a dyn Fn(&Fx) -> Run);
+
 /// Runs the rows of one table: each on a fresh scenario, prepared by its
 /// closure.
-fn table(rows: &[(&str, &dyn Fn(&Fx) -> Run)]) {
+fn table(rows: &[Row]) {
     for (name, make) in rows {
         let tmp = tempfile::tempdir().unwrap();
         let fx = Fx::new(tmp.path());
@@ -532,8 +535,8 @@ fn class7_absurd_map_and_survey_values() {
     ]);
 }
 
-/// 8. `eval` never reports zeros for nothing, checks its flags, rejects
-/// duplicated rows.
+/// Class 8: `eval` never reports zeros for nothing, checks its flags, and
+/// rejects duplicated rows.
 #[test]
 fn class8_eval() {
     table(&[
