@@ -13,6 +13,7 @@ mod locate;
 mod mag_calibrate;
 mod map_build;
 mod map_kernel;
+mod outputs;
 mod simulate;
 
 use clap::{Parser, Subcommand};

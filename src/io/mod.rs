@@ -9,6 +9,7 @@
 
 pub mod bias;
 pub mod dataset;
+pub mod guard;
 pub mod import;
 pub mod kok2024;
 pub mod mag_csv;
@@ -18,8 +19,8 @@ pub mod tum;
 
 use crate::error::{Error, Result};
 use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::io::Write;
+use std::path::Path;
 
 /// One numeric data row of a table, with the 1-based line it came from.
 #[derive(Debug, Clone, PartialEq)]
@@ -95,7 +96,7 @@ pub(crate) fn named_records(
         .into_records();
     let header = match records.next() {
         None => return Err(Error::input(path, format!("empty {what} (no header line)"))),
-        Some(r) => r.map_err(|e| Error::parse(path, 1, e.to_string()))?,
+        Some(r) => r.map_err(|e| csv_error(path, e))?,
     };
     let names: Vec<String> = header.iter().map(|n| n.trim().to_string()).collect();
     if names.len() < required.len() || names[..required.len()] != *required {
@@ -114,8 +115,7 @@ pub(crate) fn named_records(
 /// A record of [`named_records`] that the CSV reader could not read, as an
 /// error naming its line.
 pub(crate) fn record_error(path: &Path, e: csv::Error) -> Error {
-    let line = e.position().map_or(0, |p| p.line());
-    Error::parse(path, line, e.to_string())
+    csv_error(path, e)
 }
 
 /// Reads a whole numeric table. Returns the rows and the names of the
@@ -198,7 +198,9 @@ pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<Numer
 }
 
 fn csv_error(path: &Path, e: csv::Error) -> Error {
-    let line = e.position().map_or(0, |p| p.line());
+    // A record's position is known for every error but I/O; line 1 is the
+    // best guess where it is not.
+    let line = e.position().map_or(1, |p| p.line().max(1));
     match e.into_kind() {
         csv::ErrorKind::Io(io) => Error::io(path, io),
         csv::ErrorKind::Utf8 { err, .. } => {
@@ -227,31 +229,49 @@ pub(crate) fn check_increasing_time(path: &Path, rows: &[NumericRow]) -> Result<
 
 /// Writes a file atomically: the content goes to a temporary file in the same
 /// folder which is renamed over `path` only once everything is written, so a
-/// failed or interrupted run never leaves a partial file behind.
+/// failed or interrupted run never leaves a partial file behind. Several
+/// outputs that must appear together go through one [`guard::Staged`].
 pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let result = (|| {
-        let file = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-        let mut w = BufWriter::new(file);
-        write(&mut w)?;
-        let file = w
-            .into_inner()
-            .map_err(|e| Error::io(&tmp, e.into_error()))?;
-        file.sync_all().map_err(|e| Error::io(&tmp, e))?;
-        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    let mut staged = guard::Staged::new();
+    staged.write(path, write)?;
+    staged.commit()
+}
+
+/// The largest coordinate accepted in an input file (m): a position
+/// beyond it is a corrupt line, not a building.
+pub const MAX_COORDINATE: f64 = 1e6;
+
+/// The largest magnetic field component accepted in an input file (µT):
+/// the Earth's field is about 50 µT, and a magnetometer saturates far
+/// below this.
+pub const MAX_FIELD: f64 = 1e4;
+
+/// Checks that the values of `columns` (indices into each row, with their
+/// names) lie within ±`limit`; the error names the file, the line and the
+/// field.
+pub(crate) fn check_magnitude(
+    path: &Path,
+    rows: &[NumericRow],
+    columns: &[(usize, &str)],
+    limit: f64,
+    unit: &str,
+) -> Result<()> {
+    for row in rows {
+        for &(i, name) in columns {
+            let v = row.values[i];
+            if v.abs() > limit {
+                return Err(Error::parse(
+                    path,
+                    row.line,
+                    format!(
+                        "field '{name}': {v} {unit} is beyond the physically plausible limit of \
+                         ±{limit:e} {unit}"
+                    ),
+                ));
+            }
+        }
     }
-    result
+    Ok(())
 }
 
 /// Maps a `std::io::Error` during writing to an [`Error::Io`] on `path`.
@@ -261,13 +281,23 @@ pub(crate) fn write_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
 
 /// Writes `value` as pretty-printed JSON followed by a newline, atomically.
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
+    write_atomic(path, json_writer(path, value)?)
+}
+
+/// What [`write_json`] writes for `value`, as a writer for
+/// [`write_atomic`] or [`guard::Staged::write`].
+pub fn json_writer(
+    path: &Path,
+    value: &impl serde::Serialize,
+) -> Result<impl FnOnce(&mut dyn Write) -> Result<()>> {
     let text = serde_json::to_string_pretty(value).map_err(|e| Error::Json {
         what: path.display().to_string(),
         source: e,
     })?;
-    write_atomic(path, |w| {
+    let path = path.to_path_buf();
+    Ok(move |w: &mut dyn Write| {
         w.write_all(text.as_bytes())
             .and_then(|_| w.write_all(b"\n"))
-            .map_err(write_err(path))
+            .map_err(|e| Error::io(&path, e))
     })
 }
