@@ -161,6 +161,9 @@ pub fn refine_offset(
             })
             .collect();
         let recording = Recording::new(odometry, &current, body_from_mag, params.lambda, source)?;
+        // The localizer's own bound on the work, before any of it (a stride
+        // of 1e-9 m must be an error here too, not hours of localizing).
+        recording.require_windows(&params.windows())?;
         let results = localizer.locate_recording(&recording)?;
         let offsets = window_offsets(
             &interp,

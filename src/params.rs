@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 /// scene and window length it was fitted on has at most 0.5 % false
 /// positives on unmapped floors and at least 0.95 precision in mapped areas
 /// (see EXPERIMENTS.md, section 8).
-pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.72;
+pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.61;
 
 /// MagHT parameters. Every field is a flag of `maght locate`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

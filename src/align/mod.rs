@@ -10,7 +10,8 @@
 //!    trajectories, like the windows the localizer was designed and tuned
 //!    for. Each probe is a smooth random walk through B at a constant
 //!    height (that of a random start node), one measurement every λ of
-//!    path, `--probe-length` long (the localizer's 12 m by default). The
+//!    path, `--probe-length` long (by default the localizer's 12 m, capped
+//!    at 4/3 of B's smaller horizontal extent: [`probe_length`]). The
 //!    heading drifts by at most ±0.25 rad per step and turns away from B's
 //!    edge in 45° steps. The measurements are B's own field model
 //!    ([`FieldInterpolator`]) at the walk's points: what a walker carrying
@@ -112,7 +113,7 @@ pub mod refine;
 
 pub use consensus::ProbeEvidence;
 pub use decision::{Aabb, Alignment, OverlapFit, Rejection};
-pub use probe::{probe_windows, probes};
+pub use probe::{probe_length, probe_windows, probes};
 
 use crate::error::{Error, Result};
 use crate::localizer::{BatchLocalizer, Candidate, Localizer, PreparedWindow};
@@ -360,6 +361,40 @@ mod tests {
     use crate::testkit::align_pairs::overlapping_pair;
     use crate::transform::{GravityTransform, angle_diff};
     use std::f64::consts::PI;
+
+    /// Probes fit the room: the window length in a large map, 4/3 of the
+    /// smaller extent in a small one (a 6 m lab: 8 m), `--probe-length`
+    /// whatever the map.
+    #[test]
+    fn the_probe_length_follows_map_b() {
+        let params = Params::default();
+        let room = |side: f64| {
+            let n = (side / params.lambda) as usize;
+            let positions: Vec<_> = (0..=n)
+                .flat_map(|i| (0..=n).map(move |j| (i, j)))
+                .map(|(i, j)| {
+                    nalgebra::Vector3::new(i as f64 * params.lambda, j as f64 * params.lambda, 1.0)
+                })
+                .collect();
+            let fields = positions
+                .iter()
+                .map(|p| nalgebra::Vector3::new(20.0 + p.x.sin(), p.y.cos(), -40.0))
+                .collect();
+            PreparedMap::new(MagneticMap::new(positions, fields), params.lambda).unwrap()
+        };
+        let options = AlignOptions::default();
+        assert_eq!(probe_length(&room(40.0), &params, &options), params.length);
+        assert!((probe_length(&room(6.0), &params, &options) - 8.0).abs() < 1e-9);
+        assert_eq!(
+            probe_length(&room(1.0), &params, &options),
+            probe::MIN_PROBE_LENGTH
+        );
+        let given = AlignOptions {
+            probe_length: Some(20.0),
+            ..options
+        };
+        assert_eq!(probe_length(&room(6.0), &params, &given), 20.0);
+    }
 
     #[test]
     fn probes_are_seeded_walks_inside_b() {

@@ -17,6 +17,29 @@ const PROBE_MAX_TURN: f64 = 0.25;
 /// Mixed into the user's seed so that seed 0 does not start ChaCha at zero.
 const PROBE_SEED_SALT: u64 = 0xA11C_4E55_9E37_79B9;
 
+/// The shortest probe the default rule picks (m).
+pub const MIN_PROBE_LENGTH: f64 = 4.0;
+
+/// The probe length (m): `options.probe_length` when given; else the
+/// localizer's window length, capped at 4/3 of map B's smaller horizontal
+/// extent (at least [`MIN_PROBE_LENGTH`]). A probe walk turns away from B's
+/// edges but is dropped when they stop it before half its length: 12 m
+/// probes in a 6 m room mostly are, and those that survive wind around the
+/// walls (issue R1: "no overlap" with the defaults on two maps of one lab).
+pub fn probe_length(b: &PreparedMap, params: &Params, options: &AlignOptions) -> f64 {
+    if let Some(l) = options.probe_length {
+        return l;
+    }
+    let extent = b
+        .map
+        .bounds()
+        .map(|(lo, hi)| (hi.x - lo.x).min(hi.y - lo.y))
+        .unwrap_or(0.0);
+    params
+        .length
+        .min((extent * 4.0 / 3.0).max(MIN_PROBE_LENGTH))
+}
+
 /// Cuts map B into probe walks (see the module documentation), in
 /// deterministic order. Each window's measurements are relative to its
 /// barycentre `origin`, in B's frame; `t_start` is 0 and `t_end` the walk's
@@ -25,7 +48,7 @@ const PROBE_SEED_SALT: u64 = 0xA11C_4E55_9E37_79B9;
 /// `options.probes` windows may come back.
 pub fn probe_windows(b: &PreparedMap, params: &Params, options: &AlignOptions) -> Vec<Window> {
     let lambda = params.lambda;
-    let length = options.probe_length.unwrap_or(params.length);
+    let length = probe_length(b, params, options);
     let steps = ((length / lambda).round() as usize).max(1);
     let n = b.map.len();
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ PROBE_SEED_SALT);

@@ -280,11 +280,16 @@ fn run_pair(
     let backend = open_backend(args.backend, &localizer, ui)?;
     let windows = probes(&localizer, &b, options);
     ui.info(format!(
-        "map A: {} nodes; map B: {} nodes; {} probes of {:.1} m",
+        "map A: {} nodes; map B: {} nodes; {} probes of {:.1} m{}",
         a.map.len(),
         b.map.len(),
         windows.len(),
-        options.probe_length.unwrap_or(params.length)
+        maght::align::probe_length(&b, params, options),
+        if options.probe_length.is_none() {
+            " (the window length, capped at 4/3 of map B's smaller extent; --probe-length to choose)"
+        } else {
+            ""
+        }
     ));
     let t_locate = Instant::now();
     let candidates = backend.localizer.candidates(&windows)?;

@@ -199,8 +199,8 @@ impl Default for ConfidenceModel {
     /// section 8, and `docs/results/calibration/`.
     fn default() -> Self {
         Self {
-            bias: -7.963,
-            weights: [4.415, 7.176, 4.494, 2.417, -2.192, -1.407],
+            bias: -8.435,
+            weights: [4.090, 7.538, 4.482, 2.679, -1.334, -1.680],
         }
     }
 }
