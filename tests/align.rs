@@ -705,3 +705,54 @@ fn simulator_gpu_matches_cpu() {
     let (et, ey) = errors(&pose(&cpu), &pair.a_from_b, &centroid(&pair.b.positions));
     assert!(et < 0.1 && ey < 0.5, "error {et:.4} m, {ey:.3}°");
 }
+
+/// Two maps of one small lab (the robot case of issue R1: λ = 0.1 m, a
+/// 6 m room) align with **default flags** — λ, the yaw scale and the probe
+/// length follow the maps — and maps of two different labs report no
+/// overlap.
+#[test]
+fn two_maps_of_one_lab_align_with_default_flags() {
+    use maght::sim::{SimOptions, simulate};
+    let lab = |seed| {
+        let mut o = SimOptions::new(SceneKind::Lab, seed);
+        o.mapping = false;
+        simulate(&o).unwrap().map
+    };
+    let a = lab(5);
+    // B: the part of the room with x > 1.5 m, surveyed again (0.5 µT of
+    // independent noise per axis), in its own frame.
+    let b_from_a = GravityTransform::new(3.2, -1.7, 0.0, 37f64.to_radians());
+    let keep: Vec<usize> = (0..a.len()).filter(|&i| a.positions[i].x > 1.5).collect();
+    let noise = |i: usize, k: usize| 0.5 * (((i * 7 + k * 13) % 17) as f64 / 8.0 - 1.0);
+    let mut b = maght::MagneticMap::new(
+        keep.iter()
+            .map(|&i| b_from_a.apply(a.positions[i]))
+            .collect(),
+        keep.iter()
+            .map(|&i| {
+                b_from_a.rotate(a.fields[i] + Vector3::new(noise(i, 0), noise(i, 1), noise(i, 2)))
+            })
+            .collect(),
+    );
+    b.meta = a.meta.clone();
+    let pair = MapPair {
+        a_from_b: b_from_a.inverse(),
+        overlap: keep.len() as f64 / a.len() as f64,
+        a,
+        b,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (json, o) = align_pair(dir.path(), &pair, "cpu", &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("probes of"), "{stderr}");
+    let json = json.unwrap();
+    assert_eq!(json["overlap"], Value::Bool(true), "{json}");
+    let (dt, dyaw) = errors(&pose(&json), &pair.a_from_b, &centroid(&pair.b.positions));
+    assert!(dt < 0.1 && dyaw < 1.0, "{dt} m, {dyaw}°");
+
+    let other = MapPair { b: lab(6), ..pair };
+    let (json, o) = align_pair(dir.path(), &other, "cpu", &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(json.unwrap()["overlap"], Value::Bool(false));
+}
