@@ -131,7 +131,8 @@ fn median(v: &mut [f64]) -> f64 {
 /// estimate) against `map`, localizing with `params` but no confidence
 /// rejection. `source` names the magnetometer file in errors.
 ///
-/// Errors: those of [`Recording::new`] and [`Localizer::new`].
+/// Errors: those of [`Recording::new`], [`Recording::require_windows`]
+/// and [`Localizer::new`].
 pub fn refine_offset(
     map: &MagneticMap,
     params: &Params,

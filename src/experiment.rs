@@ -191,8 +191,7 @@ pub fn localize(
     method: Method,
     params: &Params,
 ) -> Result<(Vec<WindowResult>, f64)> {
-    // The lattice step follows the map, as on the command line.
-    let params = &params.with_lattice(sim.map.meta.lambda.unwrap_or(params.lambda));
+    let params = &params_for_map(&sim.map, params)?;
     let recording = Recording::new(
         &sim.query.odometry,
         &sim.query.mag,
@@ -535,6 +534,14 @@ pub fn write_figures(
     Ok(())
 }
 
+/// `params` on `map`'s lattice, as on the command line: λ the map's (its
+/// metadata, else detected from its nodes, else `params.lambda`), the yaw
+/// scale moved with it ([`Params::with_lattice`]).
+fn params_for_map(map: &crate::map::MagneticMap, params: &Params) -> Result<Params> {
+    let (lambda, _) = crate::map::lattice::resolve_step(map, None, params.lambda)?;
+    Ok(params.with_lattice(lambda))
+}
+
 /// One window with a cluster, for calibrating the confidence model: its
 /// features and whether it is correct.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -576,10 +583,9 @@ pub fn label_recording(
     body_from_mag: &UnitQuaternion<f64>,
     params: &Params,
 ) -> Result<LabelledRecording> {
-    let (lambda, _) = crate::map::lattice::resolve_step(map, None, params.lambda)?;
     let p = Params {
         min_confidence: 0.0,
-        ..params.with_lattice(lambda)
+        ..params_for_map(map, params)?
     };
     let recording = Recording::new(
         odometry,

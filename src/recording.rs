@@ -90,6 +90,32 @@ pub struct Window {
     pub measurements: Vec<Measurement>,
 }
 
+impl Window {
+    /// Window `index` over `[t_start, t_end]` holding the measurements
+    /// `absolute` (positions in the original frame), re-centred on their
+    /// barycentre (the origin is 0 when there are none).
+    pub fn centred(index: usize, t_start: f64, t_end: f64, absolute: Vec<Measurement>) -> Window {
+        let origin = if absolute.is_empty() {
+            Vector3::zeros()
+        } else {
+            absolute.iter().map(|m| m.position).sum::<Vector3<f64>>() / absolute.len() as f64
+        };
+        Window {
+            index,
+            t_start,
+            t_end,
+            origin,
+            measurements: absolute
+                .into_iter()
+                .map(|m| Measurement {
+                    position: m.position - origin,
+                    field: m.field,
+                })
+                .collect(),
+        }
+    }
+}
+
 /// The most windows one recording is cut into: beyond it the stride is
 /// far too small for the path (`--stride 1e-9`), and the results alone
 /// would not fit in memory.
@@ -308,24 +334,7 @@ impl Recording {
             .iter()
             .map(|(_, m)| *m)
             .collect();
-        let origin = if absolute.is_empty() {
-            Vector3::zeros()
-        } else {
-            absolute.iter().map(|m| m.position).sum::<Vector3<f64>>() / absolute.len() as f64
-        };
-        Window {
-            index: k,
-            t_start,
-            t_end,
-            origin,
-            measurements: absolute
-                .into_iter()
-                .map(|m| Measurement {
-                    position: m.position - origin,
-                    field: m.field,
-                })
-                .collect(),
-        }
+        Window::centred(k, t_start, t_end, absolute)
     }
 
     /// All windows, in order.

@@ -95,25 +95,8 @@ pub fn probe_windows(b: &PreparedMap, params: &Params, options: &AlignOptions) -
         if measurements.is_empty() {
             continue;
         }
-        let origin = measurements
-            .iter()
-            .map(|m| m.position)
-            .sum::<Vector3<f64>>()
-            / measurements.len() as f64;
         let travelled = (points.len() - 1) as f64 * lambda;
-        windows.push(Window {
-            index: windows.len(),
-            t_start: 0.0,
-            t_end: travelled,
-            origin,
-            measurements: measurements
-                .into_iter()
-                .map(|m| Measurement {
-                    position: m.position - origin,
-                    field: m.field,
-                })
-                .collect(),
-        });
+        windows.push(Window::centred(windows.len(), 0.0, travelled, measurements));
     }
     windows
 }
