@@ -3,7 +3,7 @@
 
 use super::nav::NavGraph;
 use super::sources::*;
-use super::{Layout, MAP_BAND, QueryPlan, SurveyPlan, Zones};
+use super::{Layout, MAP_BAND, Plan, QueryPlan, SurveyPlan, Zones};
 use crate::sim::building::{AreaKind, Building, Rect};
 use crate::sim::random::uniform;
 use crate::sim::walk::WalkStyle;
@@ -250,13 +250,15 @@ pub(super) fn build(s: &mut Sources) -> Layout {
     let (normal, unmapped) = (Zones::new(&all, &all), Zones::new(&[1], &[2]));
     Layout {
         building: b,
-        graph: g,
-        survey: SurveyPlan::Graph,
-        query: QueryPlan::Graph,
-        normal,
-        unmapped,
-        band: MAP_BAND,
-        survey_style: WalkStyle::survey(),
-        query_style: WalkStyle::query(),
+        plan: Plan {
+            graph: g,
+            survey: SurveyPlan::Graph,
+            query: QueryPlan::Graph,
+            normal,
+            unmapped,
+            band: MAP_BAND,
+            survey_style: WalkStyle::survey(),
+            query_style: WalkStyle::query(),
+        },
     }
 }

@@ -10,7 +10,7 @@
 
 use super::nav::NavGraph;
 use super::sources::*;
-use super::{Layout, QueryPlan, SurveyPlan, Zones};
+use super::{Layout, Plan, QueryPlan, SurveyPlan, Zones};
 use crate::sim::building::{AreaKind, Building, Rect};
 use crate::sim::random::uniform;
 use crate::sim::walk::WalkStyle;
@@ -135,14 +135,16 @@ pub(super) fn build(s: &mut Sources) -> Layout {
     };
     Layout {
         building: b,
-        graph: g,
-        survey: SurveyPlan::Route(route),
-        query,
-        normal,
-        unmapped,
-        band: (SENSOR_HEIGHT, SENSOR_HEIGHT),
-        survey_style: WalkStyle::robot_survey(SENSOR_HEIGHT),
-        query_style: WalkStyle::robot_query(SENSOR_HEIGHT),
+        plan: Plan {
+            graph: g,
+            survey: SurveyPlan::Route(route),
+            query,
+            normal,
+            unmapped,
+            band: (SENSOR_HEIGHT, SENSOR_HEIGHT),
+            survey_style: WalkStyle::robot_survey(SENSOR_HEIGHT),
+            query_style: WalkStyle::robot_query(SENSOR_HEIGHT),
+        },
     }
 }
 

@@ -237,10 +237,18 @@ impl Zones {
     }
 }
 
-/// What a scene's builder lays out: the geometry, where people walk, how
-/// the survey and the query walk, and the zones each mode maps and walks.
+/// What a scene's builder lays out: the geometry, and the plan of how
+/// it is walked and mapped.
 struct Layout {
     building: Building,
+    plan: Plan,
+}
+
+/// Where people (or the robot) walk, how the survey and the query walk,
+/// the zones each mode maps and walks, and the heights the map covers: what
+/// a [`Scene`] keeps from its builder besides the geometry.
+#[derive(Debug, Clone)]
+struct Plan {
     graph: NavGraph,
     survey: SurveyPlan,
     query: QueryPlan,
@@ -296,31 +304,14 @@ pub struct Scene {
     pub movable: Vec<MovableObject>,
     /// How many sources of each kind the field has.
     pub inventory: BTreeMap<&'static str, usize>,
-    graph: NavGraph,
-    survey: SurveyPlan,
-    query: QueryPlan,
-    normal: Zones,
-    unmapped: Zones,
-    band: (f64, f64),
-    survey_style: WalkStyle,
-    query_style: WalkStyle,
+    plan: Plan,
 }
 
 impl Scene {
     /// Builds scene `kind`; the seed draws its magnetic sources.
     pub fn build(kind: SceneKind, seed: u64) -> Scene {
         let mut s = Sources::new(seed);
-        let Layout {
-            building,
-            graph,
-            survey,
-            query,
-            normal,
-            unmapped,
-            band,
-            survey_style,
-            query_style,
-        } = match kind {
+        let Layout { building, plan } = match kind {
             SceneKind::Corridor => corridor::build(&mut s),
             SceneKind::Atrium => atrium::build(&mut s),
             SceneKind::Offices => offices::build(&mut s),
@@ -339,14 +330,7 @@ impl Scene {
             field,
             movable: s.movable,
             inventory: s.counts,
-            graph,
-            survey,
-            query,
-            normal,
-            unmapped,
-            band,
-            survey_style,
-            query_style,
+            plan,
         }
     }
 
@@ -358,8 +342,8 @@ impl Scene {
     /// The zones `mode` maps and walks.
     pub fn zones(&self, mode: Mode) -> &Zones {
         match mode {
-            Mode::Unmapped => &self.unmapped,
-            Mode::Normal | Mode::Changed => &self.normal,
+            Mode::Unmapped => &self.plan.unmapped,
+            Mode::Normal | Mode::Changed => &self.plan.normal,
         }
     }
 
@@ -376,7 +360,7 @@ impl Scene {
     /// height, widened to ± λ/2 so that every lattice column has a node
     /// there.
     pub fn map_band(&self, lambda: f64) -> (f64, f64) {
-        let (lo, hi) = self.band;
+        let (lo, hi) = self.plan.band;
         let half = ((lambda - (hi - lo)) / 2.0).max(0.0);
         (lo - half, hi + half)
     }
@@ -444,13 +428,13 @@ impl Scene {
     /// Fails only on a scene bug (a route leaving walkable space).
     pub fn survey_walk(&self, mode: Mode) -> Result<Walk> {
         let zones = &self.zones(mode).mapped;
-        let route = match &self.survey {
+        let route = match &self.plan.survey {
             // Two laps of every walkway there and back: one lap leaves the
             // GP map with 1.5–2.5 µT median error 0.2–0.4 m off the walk, and
             // the query walks there (`examples/gp_diagnose.rs`); the second
             // lap's weave falls elsewhere across the walkway.
             SurveyPlan::Graph => {
-                let mut route = self.graph.cover_route(zones);
+                let mut route = self.plan.graph.cover_route(zones);
                 let lap = route.clone();
                 if lap.first() == lap.last() {
                     route.extend(lap.into_iter().skip(1));
@@ -459,8 +443,8 @@ impl Scene {
             }
             SurveyPlan::Route(r) => r.clone(),
         };
-        let mut style = self.survey_style;
-        if matches!(self.survey, SurveyPlan::Route(_)) {
+        let mut style = self.plan.survey_style;
+        if matches!(self.plan.survey, SurveyPlan::Route(_)) {
             // A lawnmower's lanes already cover the hall evenly; weaving
             // would open gaps of up to twice its amplitude between them.
             style.weave = 0.0;
@@ -478,7 +462,7 @@ impl Scene {
         let mut r = rng(self.seed, Stream::QueryWalk);
         // Long enough for the duration at the fastest pace.
         let length = duration * 1.6 + 30.0;
-        let route = match self.query {
+        let route = match self.plan.query {
             QueryPlan::OpenHall {
                 zone,
                 region,
@@ -487,12 +471,12 @@ impl Scene {
             } if zones.contains(&zone) => {
                 nav::open_hall_route(&self.building, region, legs, clearance, length, &mut r)
             }
-            _ => self.graph.random_route(zones, length, &mut r),
+            _ => self.plan.graph.random_route(zones, length, &mut r),
         };
         walk::plan(
             &self.building,
             &route,
-            &self.query_style,
+            &self.plan.query_style,
             &mut r,
             Some(duration),
         )
