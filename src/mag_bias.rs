@@ -896,7 +896,7 @@ impl Block {
         let k = beta.len();
         let width = k + 2;
         let n = self.ids.len();
-        let diag = loo.then(|| self.chol.inverse().diagonal());
+        let diag = loo.then(|| inverse_diagonal(self.chol.l_dirty()));
         let mut chi2 = 0.0;
         let mut e2 = vec![0.0; n];
         for c in 0..3 {
@@ -922,6 +922,33 @@ impl Block {
         }
         (chi2, e2.into_iter().map(|e| (e / 3.0).sqrt()).collect())
     }
+}
+
+/// The diagonal of `K⁻¹` from the Cholesky factor `L` of `K` (only its lower
+/// triangle is read): `[K⁻¹]_jj = |L⁻¹·e_j|²`, each column of `L⁻¹` by
+/// forward substitution from row `j` down (its rows above `j` are zero).
+/// A sixth of the work of the full inverse that the leave-one-out residuals
+/// used to take, which was half the time of the map-free estimate.
+fn inverse_diagonal(l: &DMatrix<f64>) -> DVector<f64> {
+    let n = l.nrows();
+    let mut x = vec![0.0; n];
+    DVector::from_iterator(
+        n,
+        (0..n).map(|j| {
+            x[j..].fill(0.0);
+            x[j] = 1.0;
+            // Column-oriented: column `c` of `L` is contiguous in memory.
+            for c in j..n {
+                let v = x[c] / l[(c, c)];
+                x[c] = v;
+                let col = l.column(c);
+                for (xi, &lic) in x[c + 1..].iter_mut().zip(col.as_slice()[c + 1..].iter()) {
+                    *xi -= lic * v;
+                }
+            }
+            x[j..].iter().map(|v| v * v).sum()
+        }),
+    )
 }
 
 /// A fit in one parameterisation: the parameters, their covariance and what
@@ -1393,6 +1420,37 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal};
+
+    #[test]
+    fn inverse_diagonal_is_that_of_the_inverse() {
+        // A GP covariance of random points (as the blocks build it) and a
+        // random SPD matrix: the forward substitution against the inverse.
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let u = rand_distr::Uniform::new(0.0, 5.0).unwrap();
+        for n in [1, 2, 7, 60] {
+            let p: Vec<Vector3<f64>> = (0..n)
+                .map(|_| Vector3::new(u.sample(&mut rng), u.sample(&mut rng), 0.0))
+                .collect();
+            let gp = DMatrix::from_fn(n, n, |a, b| {
+                25.0 * (-0.5 * (p[a] - p[b]).norm_squared()).exp() + if a == b { 0.3 } else { 0.0 }
+            });
+            let m = DMatrix::from_fn(n, n, |_, _| u.sample(&mut rng) - 2.5);
+            let spd = &m * m.transpose() + DMatrix::identity(n, n);
+            for k in [gp, spd] {
+                let chol = k.clone().cholesky().unwrap();
+                let fast = inverse_diagonal(chol.l_dirty());
+                let full = chol.inverse().diagonal();
+                for j in 0..n {
+                    assert!(
+                        (fast[j] - full[j]).abs() <= 1e-10 * full[j].abs(),
+                        "n {n}, j {j}: {} vs {}",
+                        fast[j],
+                        full[j]
+                    );
+                }
+            }
+        }
+    }
 
     /// A 20 m room of slab dipoles (the fixtures' field) walked for `seconds`
     /// by a head-mounted sensor (the fixtures' walk: yaw sway, small pitch and
