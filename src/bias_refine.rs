@@ -19,8 +19,9 @@
 //! the least-squares solution of `R_i·(y_i − δ) = F(T_wa·p_i)`, i.e. the mean
 //! over its samples of `y_i − R_iᵀ·F(T_wa·p_i)` (`R_i` the magnetometer's
 //! rotation into `w`, `F` the map's field). Windows localized wrongly give
-//! arbitrary values: the **median** over windows, per axis, takes them out as
-//! long as most windows inside the map are right. `δ` is subtracted and the
+//! arbitrary values: the **median** over windows, per axis of the body frame
+//! (so that the result does not depend on how the magnetometer is mounted),
+//! takes them out as long as most windows inside the map are right. `δ` is subtracted and the
 //! whole repeated (the poses get better with the field) until `δ` changes by
 //! less than `tolerance`. Too few usable windows (a walk outside the map, a
 //! map that does not match): nothing is changed, and the outcome says so.
@@ -96,7 +97,8 @@ pub enum MapRefinement {
     },
 }
 
-/// The per-window offsets left in `mag` given the windows' poses.
+/// The per-window offsets left in `mag` given the windows' poses, in the
+/// body frame (`body_from_mag` times the magnetometer-frame offset).
 fn window_offsets(
     interp: &FieldInterpolator,
     results: &[WindowResult],
@@ -117,9 +119,9 @@ fn window_offsets(
                     continue;
                 };
                 total += 1;
-                let rotation = map_from_odom.rotation() * pose.rotation * body_from_mag;
+                let body_rotation = map_from_odom.rotation() * pose.rotation;
                 if let Some(f) = interp.field(&map_from_odom.apply(pose.position)) {
-                    sum += m.field - rotation.inverse() * f;
+                    sum += body_from_mag * m.field - body_rotation.inverse() * f;
                     inside += 1;
                 }
             }
@@ -220,15 +222,28 @@ pub fn refine_offset(
             break;
         }
         let n_eff = (offsets.len() as f64 / windows_per_independent).max(1.0);
-        let mut step = Vector3::zeros();
-        let mut sigma = Vector3::zeros();
+        // The medians per axis of the body frame, not the magnetometer's: a
+        // median per axis depends on the axes, and the body's are the ones
+        // the walk defines (a magnetometer mounted turned, with its rotation
+        // given, gives the result of the same samples turned into the body).
+        let mut step_body = Vector3::zeros();
+        let mut sigma_body = Vector3::zeros();
         for axis in 0..3 {
             let mut v: Vec<f64> = offsets.iter().map(|o| o[axis]).collect();
             let m = median(&mut v);
             let mut dev: Vec<f64> = v.iter().map(|x| (x - m).abs()).collect();
-            step[axis] = m;
-            sigma[axis] = 1.2533 * 1.4826 * median(&mut dev) / n_eff.sqrt();
+            step_body[axis] = m;
+            sigma_body[axis] = 1.2533 * 1.4826 * median(&mut dev) / n_eff.sqrt();
         }
+        let step = body_from_mag.inverse() * step_body;
+        // σ per magnetometer axis, the body axes' errors taken independent.
+        let mag_from_body = body_from_mag.inverse().to_rotation_matrix().into_inner();
+        let sigma = Vector3::from_fn(|i, _| {
+            (0..3)
+                .map(|j| (mag_from_body[(i, j)] * sigma_body[j]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        });
         delta += step;
         outcome = MapRefinement::Fitted {
             delta,

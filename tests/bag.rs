@@ -511,12 +511,16 @@ fn agree(a: &str, b: &str) {
 fn a_tf_chain_and_a_magnetometer_in_another_frame_agree_with_the_files() {
     let dir = tempfile::tempdir().unwrap();
     let files = scenario(dir.path());
-    // `--mag-bias auto` estimates the offset in the frame of the samples
-    // (here the magnetometer's, turned): a slightly different estimate, so
-    // the reading is compared with the offset left alone.
-    let none = ["--mag-bias", "none"];
+    // Default settings on both sides: `--mag-bias auto` estimates the
+    // offset in the body frame, whatever the magnetometer's mounting.
     let files_out = dir.path().join("files.csv");
-    ok(&locate_files(&files, &files_out, &none));
+    let o = locate_files(&files, &files_out, &[]);
+    ok(&o);
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("fitted against the map"),
+        "the offset is estimated and fitted: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let expected = read(&files_out);
     let r = recorded(&files);
     // The magnetometer is mounted turned (yaw 90°, roll 10°) in imu_link.
@@ -574,12 +578,7 @@ fn a_tf_chain_and_a_magnetometer_in_another_frame_agree_with_the_files() {
             "odom,base_link",
         ],
     );
-    let o = locate_bag(
-        &files.map,
-        &bag,
-        &out,
-        &["--odom-frames", "odom,base_link", "--mag-bias", "none"],
-    );
+    let o = locate_bag(&files.map, &bag, &out, &["--odom-frames", "odom,base_link"]);
     ok(&o);
     assert!(String::from_utf8_lossy(&o.stderr).contains("from /tf_static"));
     agree(&read(&out), &expected);
@@ -610,14 +609,7 @@ fn a_tf_chain_and_a_magnetometer_in_another_frame_agree_with_the_files() {
         &files.map,
         &bare,
         &out,
-        &[
-            "--odom-frames",
-            "odom,base_link",
-            "--body-from-mag",
-            &given,
-            "--mag-bias",
-            "none",
-        ],
+        &["--odom-frames", "odom,base_link", "--body-from-mag", &given],
     ));
     agree(&read(&out), &expected);
 }
