@@ -107,6 +107,7 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     let t_read = t_input.elapsed().as_secs_f64();
     let (odometry, odometry_path, mag_path) = (input.odometry, input.odometry_path, input.mag_path);
     let body_from_mag = input.body_from_mag;
+    let t_bias = Instant::now();
     let (mag, _) = correct_mag(
         &args.mag_bias,
         &map,
@@ -117,6 +118,15 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
         &mag_path,
         ui,
     )?;
+    // The offset estimate is its own line item: under the default `auto`
+    // it is most of the command's time at 100 Hz (BENCHMARKS.md 4.2).
+    let bias = match args.mag_bias {
+        MagBias::Auto | MagBias::AutoMapFree => format!(
+            "magnetometer offset {:.3} s, ",
+            t_bias.elapsed().as_secs_f64()
+        ),
+        _ => String::new(),
+    };
     let recording = Recording::from_files(
         &odometry,
         &odometry_path,
@@ -161,7 +171,7 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     })?;
     let found = out.iter().filter(|r| r.pose.is_some()).count();
     ui.info(format!(
-        "found {found} of {n} windows; reading the recording {t_read:.3} s, \
+        "found {found} of {n} windows; reading the recording {t_read:.3} s, {bias}\
          localization {:.3} s ({:.0} windows/s), total {:.3} s; wrote {}",
         locate_s,
         n as f64 / locate_s.max(1e-9),
