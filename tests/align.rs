@@ -20,6 +20,7 @@
 //! the volume it maps, cut into two maps, each on its own lattice in its
 //! own random frame.
 
+mod run_maght;
 use maght::GravityTransform;
 use maght::io::map_csv;
 use maght::sim::room::random_transform;
@@ -30,21 +31,11 @@ use maght::testkit::align_pairs::{
 };
 use maght::transform::angle_diff;
 use nalgebra::Vector3;
+use run_maght::{maght, p};
 use serde_json::Value;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
-
-fn maght(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_maght"))
-        .args(args)
-        .output()
-        .expect("the maght binary runs")
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().expect("temporary paths are UTF-8")
-}
 
 fn centroid(positions: &[Vector3<f64>]) -> Vector3<f64> {
     positions.iter().sum::<Vector3<f64>>() / positions.len() as f64

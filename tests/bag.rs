@@ -5,6 +5,7 @@
 //! (`tests/data/rosbag2_talker`).
 #![cfg(feature = "ros")]
 
+mod run_maght;
 use maght::io::bag::msgs::{names, schema_text};
 use maght::io::dataset::DatasetFiles;
 use maght::io::{mag_csv, map_csv, tum};
@@ -13,20 +14,10 @@ use maght::sim::room::random_transform;
 use maght::testkit::{oracle, write_scenario};
 use maght::trajectory::{StampedPose, Trajectory};
 use nalgebra::{UnitQuaternion, Vector3};
+use run_maght::{maght, p};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn maght(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_maght"))
-        .args(args)
-        .output()
-        .expect("the maght binary runs")
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
-}
+use std::process::Output;
 
 fn ok(o: &Output) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

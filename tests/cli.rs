@@ -1,27 +1,18 @@
 //! End-to-end tests of the `maght` binary on the file contract, and its
 //! behaviour on bad input.
 
+mod run_maght;
 use maght::sim::room::random_transform;
+use run_maght::{maght, p};
 
 use maght::io::dataset::DatasetFiles;
 
 use maght::testkit::{oracle, write_scenario};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn maght(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_maght"))
-        .args(args)
-        .output()
-        .expect("the maght binary runs")
-}
+use std::process::Output;
 
 fn scenario(dir: &Path) -> DatasetFiles {
     write_scenario(&oracle(1, random_transform(21, 300.0)), dir).unwrap()
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
 }
 
 fn locate(files: &DatasetFiles, out: &Path, extra: &[&str]) -> Output {

@@ -14,11 +14,13 @@
 //! walking) are printed, for the transfer between parts of a walk, and must
 //! be within 2.5 µT.
 
+mod run_maght;
 use maght::io::{mag_csv::read_mag, tum::read_tum};
 use maght::mag_bias::{BiasOptions, BiasOutcome, Observability, estimate};
 use maght::recording::MagSample;
 use maght::trajectory::Trajectory;
 use nalgebra::{UnitQuaternion, Vector3};
+use run_maght::{maght, p};
 use std::path::PathBuf;
 
 /// The README's offsets are *added* to the published samples; the estimator's
@@ -245,18 +247,7 @@ fn the_map_step_localizes_a_bounded_share_of_a_long_recording() {
 // ---- the command line ----
 
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn maght(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_maght"))
-        .args(args)
-        .output()
-        .expect("the maght binary runs")
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
-}
+use std::process::Output;
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

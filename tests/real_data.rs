@@ -3,6 +3,7 @@
 //! converter's output byte for byte, and the kernel-regression map on a
 //! synthetic field with a known answer.
 
+mod run_maght;
 use maght::io::kok2024::{
     Kok2024Walk, SplitRule, convention_check, read_kok2024, reference_offset, sensor_to_body,
     split_index,
@@ -10,22 +11,11 @@ use maght::io::kok2024::{
 use maght::map::kernel::{KernelParams, build_kernel_map};
 use maght::recording::PlacedSample;
 use nalgebra::Vector3;
+use run_maght::{maght, p};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 fn data() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/kok2024")
-}
-
-fn maght(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_maght"))
-        .args(args)
-        .output()
-        .expect("the maght binary runs")
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
 }
 
 fn eight() -> Kok2024Walk {
