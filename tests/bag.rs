@@ -51,13 +51,17 @@ fn scenario(dir: &Path) -> DatasetFiles {
     write_scenario(&s, dir).unwrap()
 }
 
-/// Little-endian classic CDR, as ROS 2 writes it: the encapsulation
-/// header, then primitives aligned to their size from the byte after it.
-struct Cdr(Vec<u8>);
+/// Classic CDR, as ROS 2 writes it: the encapsulation header, then
+/// primitives aligned to their size from the byte after it; little-endian
+/// (`new`, what x86 and ARM hosts write) or big-endian (`big_endian`).
+struct Cdr(Vec<u8>, bool);
 
 impl Cdr {
     fn new() -> Self {
-        Cdr(vec![0, 1, 0, 0])
+        Cdr(vec![0, 1, 0, 0], false)
+    }
+    fn big_endian() -> Self {
+        Cdr(vec![0, 0, 0, 0], true)
     }
     fn align(&mut self, n: usize) {
         while (self.0.len() - 4) % n != 0 {
@@ -66,17 +70,25 @@ impl Cdr {
     }
     fn u32(&mut self, v: u32) -> &mut Self {
         self.align(4);
-        self.0.extend(v.to_le_bytes());
+        let b = if self.1 {
+            v.to_be_bytes()
+        } else {
+            v.to_le_bytes()
+        };
+        self.0.extend(b);
         self
     }
     fn i32(&mut self, v: i32) -> &mut Self {
-        self.align(4);
-        self.0.extend(v.to_le_bytes());
-        self
+        self.u32(v as u32)
     }
     fn f64(&mut self, v: f64) -> &mut Self {
         self.align(8);
-        self.0.extend(v.to_le_bytes());
+        let b = if self.1 {
+            v.to_be_bytes()
+        } else {
+            v.to_le_bytes()
+        };
+        self.0.extend(b);
         self
     }
     fn string(&mut self, s: &str) -> &mut Self {
@@ -113,7 +125,10 @@ impl Cdr {
 }
 
 fn mag_msg(m: &MagSample, frame: &str) -> Vec<u8> {
-    let mut c = Cdr::new();
+    mag_msg_in(Cdr::new(), m, frame)
+}
+
+fn mag_msg_in(mut c: Cdr, m: &MagSample, frame: &str) -> Vec<u8> {
     c.header(m.t, frame);
     for v in [m.field.x, m.field.y, m.field.z] {
         c.f64(v / 1e6);
@@ -122,7 +137,10 @@ fn mag_msg(m: &MagSample, frame: &str) -> Vec<u8> {
 }
 
 fn odometry_msg(p: &StampedPose, frame: &str, child: &str) -> Vec<u8> {
-    let mut c = Cdr::new();
+    odometry_msg_in(Cdr::new(), p, frame, child)
+}
+
+fn odometry_msg_in(mut c: Cdr, p: &StampedPose, frame: &str, child: &str) -> Vec<u8> {
     c.header(p.t, frame)
         .string(child)
         .pose(&p.position, &p.rotation);
@@ -171,13 +189,19 @@ impl Topic {
 /// log-time order (receive times: 20–60 ms after the stamps, so out of
 /// stamp order across topics and within a topic).
 fn write_bag(path: &Path, compression: Option<mcap::Compression>, topics: &[Topic]) {
+    write_bag_with(
+        path,
+        mcap::WriteOptions::new()
+            .compression(compression)
+            .chunk_size(Some(64 * 1024)),
+        topics,
+    );
+}
+
+/// [`write_bag`] with the writer's layout given.
+fn write_bag_with(path: &Path, options: mcap::WriteOptions, topics: &[Topic]) {
     let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
-    let mut writer = mcap::WriteOptions::new()
-        .profile("ros2")
-        .compression(compression)
-        .chunk_size(Some(64 * 1024))
-        .create(file)
-        .unwrap();
+    let mut writer = options.profile("ros2").create(file).unwrap();
     let mut all = Vec::new();
     for topic in topics {
         let schema_id = match topic.schema {
@@ -375,6 +399,82 @@ fn a_bag_of_the_files_gives_their_results_byte_for_byte_and_imports_back_to_them
             assert!((u - v).abs() <= 1.5e-9, "{u} vs {v}");
         }
     }
+}
+
+/// Bags laid out as other recorders write them give the files' results
+/// byte for byte: a rosbag2 folder split in two files by time (as `ros2 bag
+/// record --max-bag-duration` does) whose channels are numbered the other
+/// way round in the second; the first file unchunked, without a summary
+/// section or indexes, the second in lz4 chunks of 4 KiB; big-endian CDR
+/// payloads; ROS 1 style schema names (`sensor_msgs/MagneticField`), as some
+/// converters write them.
+#[test]
+fn bags_laid_out_as_other_recorders_write_them_give_the_files_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = scenario(dir.path());
+    let expected = files_results(dir.path(), &files);
+    let r = recorded(&files);
+    let split = r.odometry.poses[r.odometry.poses.len() / 2].t;
+    let part = |first: bool| -> Vec<Topic> {
+        let keep = |t: f64| (t < split) == first;
+        let mag = Topic::cdr(
+            "/imu/mag",
+            "sensor_msgs/MagneticField",
+            r.mag
+                .iter()
+                .filter(|m| keep(m.t))
+                .map(|m| (m.t, mag_msg_in(Cdr::big_endian(), m, "base_link")))
+                .collect(),
+        );
+        let odom = Topic::cdr(
+            "/odom",
+            "nav_msgs/Odometry",
+            r.odometry
+                .poses
+                .iter()
+                .filter(|p| keep(p.t))
+                .map(|p| {
+                    let msg = odometry_msg_in(Cdr::big_endian(), p, "odom", "base_link");
+                    (p.t, msg)
+                })
+                .collect(),
+        );
+        if first {
+            vec![mag, odom]
+        } else {
+            vec![odom, mag]
+        }
+    };
+    let folder = dir.path().join("split");
+    std::fs::create_dir(&folder).unwrap();
+    write_bag_with(
+        &folder.join("split_0.mcap"),
+        mcap::WriteOptions::new()
+            .use_chunks(false)
+            .emit_summary_records(false)
+            .emit_summary_offsets(false)
+            .emit_statistics(false)
+            .emit_message_indexes(false)
+            .emit_chunk_indexes(false),
+        &part(true),
+    );
+    write_bag_with(
+        &folder.join("split_1.mcap"),
+        mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Lz4))
+            .chunk_size(Some(4096)),
+        &part(false),
+    );
+    std::fs::write(
+        folder.join("metadata.yaml"),
+        "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n  \
+         relative_file_paths:\n  - split_0.mcap\n  - split_1.mcap\n",
+    )
+    .unwrap();
+    let out = dir.path().join("split.csv");
+    let o = locate_bag(&files.map, &folder, &out, &[]);
+    ok(&o);
+    assert_eq!(read(&out), expected);
 }
 
 #[test]
