@@ -15,7 +15,7 @@ fn benches(c: &mut Criterion) {
     let s = survey(7, 12.0, 15, 40.0, 50.0, 2f64.sqrt());
     let params = BuildParams::default();
     let domain = Tiling::new(&params).domain([0, 0, 0]);
-    let basis = Basis::new(domain, params.basis).expect("valid domain");
+    let basis = Basis::new(domain, params.basis.unwrap_or(512)).expect("valid domain");
     let mut group = c.benchmark_group("map_build");
     group.sample_size(10);
 

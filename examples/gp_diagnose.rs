@@ -116,16 +116,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "se" => params.hyper.sigma2_se = x,
             "noise" => params.hyper.sigma2_noise = x,
             "lin" => params.hyper.sigma2_lin = x,
-            "basis" => params.basis = x as usize,
+            "basis" => params.basis = Some(x as usize),
             "margin" => params.margin = Some(x),
-            "max_std" => params.max_std = x,
+            "max_std" => params.max_std = Some(x),
             "holdout" => holdout = x != 0.0,
             "exact" => exact = x != 0.0,
             _ => return Err(format!("unknown key {k}").into()),
         }
     }
     println!(
-        "params: {:?} basis {} margin {:.2}",
+        "params: {:?} basis {:?} margin {:.2}",
         params.hyper,
         params.basis,
         params.margin()
@@ -280,7 +280,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let z: Vec<f64> = b.iter().map(|r| r.err / r.std).collect();
             let kept: Vec<f64> = b
                 .iter()
-                .filter(|r| r.std < params.max_std)
+                .filter(|r| r.std < params.max_std())
                 .map(|r| r.err)
                 .collect();
             println!(
@@ -337,13 +337,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         pct(&qe, 0.9),
         rms(&qe),
         pct(&qs, 0.5),
-        100.0 * qs.iter().filter(|&&s| s < params.max_std).count() as f64 / qs.len().max(1) as f64
+        100.0 * qs.iter().filter(|&&s| s < params.max_std()).count() as f64 / qs.len().max(1) as f64
     );
-    let kept: Vec<&Node> = rows.iter().filter(|r| r.std < params.max_std).collect();
+    let kept: Vec<&Node> = rows.iter().filter(|r| r.std < params.max_std()).collect();
     let ke: Vec<f64> = kept.iter().map(|r| r.err).collect();
     println!(
         "kept by max_std {}: {} nodes, error median {:.2} p90 {:.2} RMS {:.2}",
-        params.max_std,
+        params.max_std(),
         kept.len(),
         pct(&ke, 0.5),
         pct(&ke, 0.9),
@@ -381,7 +381,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let alpha = chol.solve(&y);
         // Reduced-rank GP of the same samples on one box around them.
         let half = Vector3::new(2.0, 2.0, 1.0) + Vector3::repeat(params.margin());
-        let basis = Basis::new(Domain { center: c, half }, params.basis)?;
+        let basis = Basis::new(Domain { center: c, half }, params.basis.unwrap_or(512))?;
         let mut ne = NormalEquations::new(basis);
         for &i in &patch {
             ne.push(&spos[i], &samples[i].field);

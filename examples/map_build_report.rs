@@ -119,7 +119,7 @@ fn report_accuracy() {
     for hyper in [BuildParams::default().hyper, fit.hyper] {
         println!("nodes with {hyper:?}");
         let params = BuildParams {
-            max_std: f64::INFINITY,
+            max_std: Some(f64::INFINITY),
             hyper,
             ..BuildParams::default()
         };

@@ -5,10 +5,11 @@
 //! `docs/map_build_results.md` are printed by `examples/map_build_report.rs`.
 
 use maght::io::{mag_csv, map_csv, tum};
-use maght::map::build::{BuildParams, DEFAULT_MAX_STD, TiledGp, Tiling, build_map, lattice_nodes};
+use maght::map::build::{BuildParams, TiledGp, Tiling, build_map, lattice_nodes};
 use maght::map::fit::{FitOptions, fit_hyper};
 use maght::map::gp::{Basis, Domain, Hyper, LINEAR_WEIGHTS, NormalEquations};
 use maght::map::{MagneticMap, bco_index};
+use maght::recording::PlacedSample;
 use maght::testkit::map_check::{
     distance_to_data, exact_case, held_out, nearest, rmse, versus_exact,
 };
@@ -184,7 +185,10 @@ fn linear_part_reproduces_a_constant_field() {
 #[test]
 fn tiles_blend_without_seams_and_agree_with_one_domain() {
     let s = survey(11, 10.0, 8, 60.0, 25.0, 2f64.sqrt());
-    let tiled_params = BuildParams::default();
+    let tiled_params = BuildParams {
+        basis: Some(512),
+        ..BuildParams::default()
+    };
     let tiled = TiledGp::fit(&s.samples, &tiled_params).unwrap();
     assert!(tiled.tiles().len() >= 4);
     // Weights are a partition of unity where all neighbours are solved.
@@ -254,7 +258,7 @@ fn tiles_blend_without_seams_and_agree_with_one_domain() {
         ..BuildParams::default()
     };
     let ratio = volume(&Tiling::new(&single_params)) / volume(&tiling);
-    single_params.basis = (512.0 * ratio).round() as usize;
+    single_params.basis = Some((512.0 * ratio).round() as usize);
     let single = TiledGp::fit(&s.samples, &single_params).unwrap();
     assert_eq!(single.tiles().len(), 1);
     let points = held_out(&s, 300, 0.3, 9);
@@ -268,7 +272,7 @@ fn tiles_blend_without_seams_and_agree_with_one_domain() {
     let std_diff = (s2 / points.len() as f64).sqrt();
     let err_single = rmse(&points, |p| single.predict(p).unwrap().0, &s);
     println!(
-        "basis {} diff {diff:.3} std diff {std_diff:.3} single error {err_single:.3}",
+        "basis {:?} diff {diff:.3} std diff {std_diff:.3} single error {err_single:.3}",
         single_params.basis
     );
     assert!(
@@ -281,10 +285,18 @@ fn tiles_blend_without_seams_and_agree_with_one_domain() {
     );
 }
 
-/// A map of the room built with the default parameters except `max_std`.
-fn room_map(s: &Survey, max_std: f64) -> MagneticMap {
+/// The std threshold of the tests of the std filter (µT).
+const MAX_STD: f64 = 2.0;
+
+/// A map of the room built with the default parameters except `max_std`
+/// (`None`: the default) and, with `everywhere`, a survey support reaching
+/// 20 m (so that only the std filter decides).
+fn room_map(s: &Survey, max_std: Option<f64>, everywhere: bool) -> MagneticMap {
+    let reach = everywhere.then_some(20.0);
     let params = BuildParams {
         max_std,
+        max_distance: reach,
+        height_band: reach,
         ..BuildParams::default()
     };
     build_map(&s.samples, &params, &()).unwrap().map
@@ -294,12 +306,13 @@ fn room_map(s: &Survey, max_std: f64) -> MagneticMap {
 fn lattice_is_bco_aligned_to_the_origin_with_std_column() {
     let s = room();
     let lambda = 0.5;
-    let map = room_map(&s, DEFAULT_MAX_STD);
+    let map = room_map(&s, None, false);
+    let max_std = BuildParams::default().max_std();
     let std = map.std.as_ref().expect("std column");
     assert_eq!(std.len(), map.len());
     assert!(map.len() > 80, "{} nodes", map.len());
     for (p, sd) in map.positions.iter().zip(std) {
-        assert!(*sd >= 0.0 && *sd < DEFAULT_MAX_STD);
+        assert!(*sd >= 0.0 && *sd < max_std);
         // On the BCO lattice anchored at 0: x, y multiples of λ, z a
         // multiple of λ, shifted by λ/2 on columns with odd i + j.
         let (i, j, k) = bco_index(*p, Vector3::zeros(), lambda);
@@ -319,7 +332,7 @@ fn lattice_is_bco_aligned_to_the_origin_with_std_column() {
         samples: s.samples[..s.samples.len() / 3].to_vec(),
         ..s.clone()
     };
-    let part = room_map(&half, DEFAULT_MAX_STD);
+    let part = room_map(&half, None, false);
     let all: std::collections::HashSet<[u64; 3]> = map
         .positions
         .iter()
@@ -395,8 +408,8 @@ fn lattice_is_bco_aligned_to_the_origin_with_std_column() {
 #[test]
 fn max_std_drops_nodes_far_from_data() {
     let s = room();
-    let everything = room_map(&s, f64::INFINITY);
-    let kept = room_map(&s, DEFAULT_MAX_STD);
+    let everything = room_map(&s, Some(f64::INFINITY), true);
+    let kept = room_map(&s, Some(MAX_STD), true);
     assert!(
         kept.len() < everything.len() / 4,
         "{} of {}",
@@ -416,7 +429,7 @@ fn max_std_drops_nodes_far_from_data() {
     let far: Vec<usize> = (0..everything.len()).filter(|&i| dist[i] > 1.5).collect();
     assert!(far.len() > everything.len() / 2);
     assert!(
-        far.iter().all(|&i| std[i] > DEFAULT_MAX_STD),
+        far.iter().all(|&i| std[i] > MAX_STD),
         "a node 1.5 m from data has a small std"
     );
     // Nodes on the walk are sure.
@@ -438,7 +451,7 @@ fn max_std_drops_nodes_far_from_data() {
     let kept_rmse =
         ((0..kept.len()).map(|i| err2(&kept, i)).sum::<f64>() / (3.0 * kept.len() as f64)).sqrt();
     let dropped: Vec<usize> = (0..everything.len())
-        .filter(|&i| std[i] >= DEFAULT_MAX_STD)
+        .filter(|&i| std[i] >= MAX_STD)
         .collect();
     let dropped_rmse = (dropped.iter().map(|&i| err2(&everything, i)).sum::<f64>()
         / (3.0 * dropped.len() as f64))
@@ -451,20 +464,227 @@ fn max_std_drops_nodes_far_from_data() {
 }
 
 #[test]
-fn fit_recovers_the_noise_and_raises_the_likelihood() {
+fn fit_recovers_the_noise_and_ends_above_its_starts() {
     // Noise of σ² = 0.5 µT², started from the paper's σ² = 2.
     let s = survey(5, 10.0, 10, 60.0, 25.0, 0.5f64.sqrt());
     let report = fit_hyper(&s.samples, &BuildParams::default(), &FitOptions::default()).unwrap();
     assert!(
-        report.log_likelihood > report.initial_log_likelihood + 10.0,
+        report.log_likelihood >= report.initial_log_likelihood,
         "{report:?}"
     );
+    // Every run ends at least as high as the best start.
+    assert!(report.runs.iter().all(|r| r.2 >= report.initial_log_likelihood - 1e-6));
     let noise = report.hyper.sigma2_noise;
     assert!(
         (0.35..0.75).contains(&noise),
         "fitted σ²_noise {noise} for a true 0.5: {report:?}"
     );
     assert_eq!(report.hyper.sigma2_lin, Hyper::default().sigma2_lin);
+}
+
+/// The normal equations of `samples` on `domain` with `m` basis functions.
+fn gram_of(samples: &[PlacedSample], domain: Domain, m: usize) -> maght::map::gp::Gram {
+    let mut normal = NormalEquations::new(Basis::new(domain, m).unwrap());
+    for s in samples {
+        normal.push(&s.position, &s.field);
+    }
+    normal.finish()
+}
+
+#[test]
+fn likelihood_gradient_matches_finite_differences() {
+    let s = survey(4, 6.0, 6, 20.0, 10.0, 1.0);
+    let domain = Domain::from_corners(Vector3::new(-1.5, -1.5, -1.0), Vector3::new(7.5, 7.5, 3.5));
+    let gram = gram_of(&s.samples, domain, 150);
+    for hyper in [
+        Hyper::default(),
+        Hyper {
+            sigma2_lin: 100.0,
+            sigma2_se: 8.0,
+            l2: 0.4,
+            sigma2_noise: 0.7,
+        },
+    ] {
+        let (value, g) = gram.log_marginal_likelihood_and_gradient(&hyper).unwrap();
+        assert!((value - gram.log_marginal_likelihood(&hyper).unwrap()).abs() < 1e-9 * value.abs());
+        let h = 1e-5;
+        let at = |d: usize, step: f64| {
+            let mut x = hyper;
+            let f = step.exp();
+            match d {
+                0 => x.sigma2_lin *= f,
+                1 => x.sigma2_se *= f,
+                2 => x.l2 *= f,
+                _ => x.sigma2_noise *= f,
+            }
+            gram.log_marginal_likelihood(&x).unwrap()
+        };
+        let analytic = [g.sigma2_lin, g.sigma2_se, g.l2, g.sigma2_noise];
+        for (d, a) in analytic.iter().enumerate() {
+            let numeric = (at(d, h) - at(d, -h)) / (2.0 * h);
+            assert!(
+                (a - numeric).abs() <= 1e-5 * numeric.abs().max(1.0),
+                "parameter {d}: analytic {a} numeric {numeric} ({hyper:?})"
+            );
+        }
+    }
+}
+
+/// A lawnmower walk at one height `z` over `[0, size]²` (lanes `gap` m
+/// apart, a sample every 5 cm) in the field `f`, with white noise `noise`.
+fn planar_walk(
+    f: &dyn Fn(&Vector3<f64>) -> Vector3<f64>,
+    size: f64,
+    gap: f64,
+    z: f64,
+    noise: f64,
+    seed: u64,
+) -> Vec<PlacedSample> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normal = rand_distr::Normal::new(0.0, noise).unwrap();
+    let mut out = Vec::new();
+    let lanes = (size / gap).round() as usize;
+    for lane in 0..=lanes {
+        let y = lane as f64 * gap;
+        for i in 0..=(size / 0.05).round() as usize {
+            let x = if lane % 2 == 0 { i as f64 * 0.05 } else { size - i as f64 * 0.05 };
+            let position = Vector3::new(x, y, z);
+            let e = Vector3::from_fn(|_, _| rng.sample(normal));
+            out.push(PlacedSample {
+                t: out.len() as f64 * 0.02,
+                position,
+                field: f(&position) + e,
+                path: out.len() as f64 * 0.05,
+            });
+        }
+    }
+    out
+}
+
+#[test]
+fn a_planar_survey_maps_a_band_around_its_height() {
+    let s = room();
+    let f = |p: &Vector3<f64>| s.field.field_at(p);
+    // At the walking height of the fixture's field (its dipoles lie a
+    // metre or more below it).
+    let z = 1.25;
+    let samples = planar_walk(&f, 6.0, 0.5, z, 1.0, 1);
+    let lambda = 0.1;
+    let params = BuildParams {
+        lambda,
+        max_std: Some(f64::INFINITY),
+        ..BuildParams::default()
+    };
+    let built = build_map(&samples, &params, &()).unwrap();
+    let map = &built.map;
+    let (reach, band) = (params.max_distance(), params.height_band());
+    assert!((band - 0.05).abs() < 1e-12 && (reach - 0.65).abs() < 1e-12);
+    assert!(map.len() > 1000, "{} nodes", map.len());
+    let mut rms = 0.0;
+    for p in &map.positions {
+        // No node off the surveyed plane by more than the band...
+        assert!((p.z - z).abs() <= band + 1e-9, "node {p:?} off the plane");
+        // ... nor farther than the reach from the walk.
+        let d = samples
+            .iter()
+            .map(|q| (q.position - p).xy().norm())
+            .fold(f64::INFINITY, f64::min);
+        assert!(d <= reach + 1e-9, "node {p:?} {d} m from the walk");
+    }
+    for (p, m) in map.positions.iter().zip(&map.fields) {
+        rms += (m - f(p)).norm_squared();
+    }
+    let rms = (rms / (3.0 * map.len() as f64)).sqrt();
+    // Both layers of the BCO lattice at the survey height: z = 0.3 (even
+    // columns) and 0.25, 0.35 (odd columns).
+    for layer in [1.2, 1.25, 1.3] {
+        assert!(map.positions.iter().any(|p| (p.z - layer).abs() < 1e-9), "no node at {layer}");
+    }
+    println!("{} nodes, field RMS error {rms:.3} µT", map.len());
+    assert!(rms < 1.0, "field RMS error {rms:.3} µT on the band");
+    // The metadata says what was kept.
+    let note = |k: &str| map.meta.notes.iter().find(|(key, _)| key == k).map(|(_, v)| v.clone());
+    assert_eq!(note("height_band").as_deref(), Some("0.05"));
+    assert_eq!(note("max_distance").as_deref(), Some("0.65"));
+    assert_eq!(map.meta.lambda, Some(lambda));
+    // A band of 1 m lets nodes a metre above the plane in; its default keeps
+    // them out, whatever their std.
+    let wide = BuildParams {
+        height_band: Some(1.0),
+        ..params
+    };
+    let above = build_map(&samples, &wide, &()).unwrap().map;
+    assert!(above.positions.iter().any(|p| p.z >= z + 0.95));
+}
+
+#[test]
+fn the_basis_follows_the_length_scale() {
+    let domain = Domain::from_corners(Vector3::zeros(), Vector3::new(8.0, 8.0, 2.0));
+    let at = |l: f64| {
+        BuildParams {
+            hyper: Hyper {
+                l2: l * l,
+                ..Hyper::default()
+            },
+            ..BuildParams::default()
+        }
+        .basis_for(&domain)
+    };
+    let (long, short) = (at(0.8), at(0.4));
+    // Modes below 3.5 / l: about (3.5 / l)³ · 8 L₁L₂L₃ / (6π²).
+    let estimate = |l: f64| (3.5f64 / l).powi(3) * 128.0 / (6.0 * std::f64::consts::PI.powi(2));
+    assert!(short > 5 * long, "{short} vs {long}");
+    for (got, l) in [(long, 0.8), (short, 0.4)] {
+        let e = estimate(l);
+        assert!((got as f64) > 0.5 * e && (got as f64) < 1.5 * e, "l {l}: {got} vs ≈{e:.0}");
+        let b = Basis::new(domain, got).unwrap();
+        assert!(*b.frequencies().last().unwrap() <= 3.5 / l + 1e-9);
+    }
+    // A given basis size wins.
+    let given = BuildParams {
+        basis: Some(300),
+        ..BuildParams::default()
+    };
+    assert_eq!(given.basis_for(&domain), 300);
+}
+
+#[test]
+fn fit_recovers_the_hyperparameters_of_a_prior_draw() {
+    // A field drawn from the reduced-rank prior itself (l = 0.5 m, field
+    // variation 5 µT, noise 0.5 µT), walked at one height.
+    let truth = Hyper {
+        sigma2_lin: 650.0,
+        sigma2_se: 25.0 * 0.25,
+        l2: 0.25,
+        sigma2_noise: 0.25,
+    };
+    let domain = Domain::from_corners(Vector3::new(-2.0, -2.0, -1.7), Vector3::new(8.0, 8.0, 2.3));
+    let basis = Basis::new(domain, 6000).unwrap();
+    assert!(*basis.frequencies().last().unwrap() * 0.5 > 4.0);
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let normal = rand_distr::StandardNormal;
+    let weights: Vec<f64> = basis
+        .prior_variances(&truth)
+        .iter()
+        .map(|v| v.sqrt() * rng.sample::<f64, _>(normal))
+        .collect();
+    let mw = basis.weights();
+    let f = |p: &Vector3<f64>| {
+        let mut d = vec![0.0; 3 * mw];
+        basis.design(p, &mut d);
+        Vector3::from_fn(|c, _| (0..mw).map(|j| d[c * mw + j] * weights[j]).sum::<f64>())
+    };
+    let samples = planar_walk(&f, 6.0, 0.4, 0.3, 0.5, 2);
+    let report = fit_hyper(&samples, &BuildParams::default(), &FitOptions::default()).unwrap();
+    let h = report.hyper;
+    println!("{report:?}");
+    assert!(!report.l2_at_bound(), "{report:?}");
+    assert!((h.length_scale() - 0.5).abs() < 0.1, "l {} for 0.5", h.length_scale());
+    assert!((h.sigma2_noise.sqrt() - 0.5).abs() < 0.08, "noise {}", h.sigma2_noise.sqrt());
+    let xi = (h.sigma2_se / h.l2).sqrt();
+    assert!((2.5..10.0).contains(&xi), "field variation {xi} for 5");
+    assert!(report.log_likelihood >= report.initial_log_likelihood);
+    assert_eq!(h.sigma2_lin, truth.sigma2_lin);
 }
 
 // ---------------------------------------------------------------- CLI ----
@@ -520,7 +740,7 @@ fn cli_builds_a_deterministic_map_with_std_column() {
     );
     assert_eq!(lines.next(), Some("x,y,z,mx,my,mz,std"));
     let map = map_csv::read_map(Path::new(&out1)).unwrap();
-    assert!(map.len() > 100 && map.std.is_some());
+    assert!(map.len() > 20 && map.std.is_some(), "{} nodes", map.len());
     assert_eq!(map.meta.lambda, Some(0.5));
     assert!(map.meta.notes.contains(&("builder".into(), "gp".into())));
 }
@@ -552,6 +772,50 @@ fn cli_fit_reports_the_fitted_hyperparameters() {
         "{stderr}"
     );
     assert!(map_csv::read_map(&out).unwrap().std.is_some());
+}
+
+#[test]
+fn cli_fits_by_default_and_writes_the_fit_into_the_metadata() {
+    let dir = tempfile::tempdir().unwrap();
+    let (poses, mag) = write_inputs(dir.path());
+    let build = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let out_s = out.display().to_string();
+        let mut args = vec![
+            "map", "build", "--poses", &poses, "--mag", &mag, "--out", &out_s, "--lambda", "0.25",
+        ];
+        args.extend(extra);
+        let o = maght(&args, None);
+        let stderr = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(o.status.success(), "{stderr}");
+        (map_csv::read_map(&out).unwrap(), stderr)
+    };
+    let note = |m: &MagneticMap, k: &str| {
+        m.meta
+            .notes
+            .iter()
+            .find(|(key, _)| key == k)
+            .map(|(_, v)| v.clone())
+            .unwrap_or_default()
+    };
+    let (fitted, stderr) = build("fitted.csv", &[]);
+    assert!(stderr.contains("fit (") && stderr.contains("l2"), "{stderr}");
+    assert_eq!(note(&fitted, "fit"), "lbfgs");
+    assert_eq!(fitted.meta.lambda, Some(0.25));
+    let l2: f64 = note(&fitted, "l2").parse().unwrap();
+    // The printed value is the one written.
+    assert!(stderr.contains(&format!("l2 {l2:.4}")), "{stderr}");
+    // Given hyperparameters are not fitted, and are written as given.
+    let (given, stderr) = build("given.csv", &["--l2", "1.69"]);
+    assert!(!stderr.contains("fit ("), "{stderr}");
+    assert_eq!(note(&given, "fit"), "none");
+    assert_eq!(note(&given, "l2"), "1.69");
+    assert_eq!(note(&given, "sigma2_se"), "200");
+    assert!((l2 - 1.69).abs() > 0.01, "the fit kept the paper's l2");
+    let (_, stderr) = build("forced.csv", &["--l2", "1.69", "--fit"]);
+    assert!(stderr.contains("fit ("), "{stderr}");
+    let (paper, _) = build("paper.csv", &["--no-fit"]);
+    assert_eq!(note(&paper, "l2"), "1.69");
 }
 
 #[test]

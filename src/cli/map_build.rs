@@ -7,7 +7,7 @@ use anyhow::Result;
 use clap::{Args, Subcommand};
 use indicatif::ProgressBar;
 use maght::io::{mag_csv, map_csv, tum};
-use maght::map::build::{BuildParams, DEFAULT_MAX_STD, Progress, build_map};
+use maght::map::build::{BuildParams, Progress, build_map};
 use maght::map::fit::{FitOptions, fit_hyper};
 use maght::map::gp::Hyper;
 use maght::recording::Recording;
@@ -50,9 +50,18 @@ pub struct BuildArgs {
     pub lambda: f64,
     /// Keep only nodes whose posterior std (RMS over the 3 components, µT)
     /// is below this: where the mapping walk gave information. `inf` keeps
-    /// every predicted node.
-    #[arg(long, default_value_t = DEFAULT_MAX_STD)]
-    pub max_std: f64,
+    /// every predicted node [default: 0.6 × the prior std of the field's
+    /// variation, σ_SE / l].
+    #[arg(long)]
+    pub max_std: Option<f64>,
+    /// Predict only nodes within this horizontal distance of a survey sample
+    /// (m) [default: the larger of 1.5 λ and l / 2].
+    #[arg(long)]
+    pub max_distance: Option<f64>,
+    /// ... and within this vertical distance of that sample (m): a survey at
+    /// one height maps a band around it, not the space above [default: λ/2].
+    #[arg(long)]
+    pub height_band: Option<f64>,
     /// Fixed body-from-magnetometer rotation as qx,qy,qz,qw [default: identity].
     #[arg(long, value_parser = parse_quaternion)]
     pub body_from_mag: Option<UnitQuaternion<f64>>,
@@ -69,23 +78,28 @@ pub struct BuildArgs {
 
 /// The GP model and its tiling.
 #[derive(Args, Debug, Clone)]
-#[command(next_help_heading = "GP model (paper defaults)")]
+#[command(next_help_heading = "GP model (fitted unless given)")]
 pub struct GpArgs {
-    /// σ²_lin: prior variance of the constant field, per component (µT²).
-    #[arg(long, default_value_t = Hyper::default().sigma2_lin)]
-    pub sigma2_lin: f64,
-    /// σ²_SE: magnitude of the squared-exponential potential kernel (µT²).
-    #[arg(long = "sigma2-se", default_value_t = Hyper::default().sigma2_se)]
-    pub sigma2_se: f64,
-    /// σ²_noise: magnetometer noise variance, per component (µT²).
-    #[arg(long, default_value_t = Hyper::default().sigma2_noise)]
-    pub sigma2_noise: f64,
-    /// l²_SE: squared length scale of the SE kernel (m²).
-    #[arg(long, default_value_t = Hyper::default().l2)]
-    pub l2: f64,
-    /// Basis functions per domain (tile).
-    #[arg(long, default_value_t = BuildParams::default().basis)]
-    pub basis: usize,
+    /// σ²_lin: prior variance of the constant field, per component (µT²)
+    /// [default: 650, the paper's; never fitted].
+    #[arg(long)]
+    pub sigma2_lin: Option<f64>,
+    /// σ²_SE: magnitude of the squared-exponential potential kernel (µT²·m²)
+    /// [default: fitted; paper 200].
+    #[arg(long = "sigma2-se")]
+    pub sigma2_se: Option<f64>,
+    /// σ²_noise: magnetometer noise variance, per component (µT²)
+    /// [default: fitted; paper 2].
+    #[arg(long)]
+    pub sigma2_noise: Option<f64>,
+    /// l²_SE: squared length scale of the SE kernel (m²) [default: fitted;
+    /// paper 1.69].
+    #[arg(long)]
+    pub l2: Option<f64>,
+    /// Basis functions per domain (tile) [default: enough for the length
+    /// scale, frequencies up to 3.5 / l, at most 2000].
+    #[arg(long)]
+    pub basis: Option<usize>,
     /// Core size of a domain (tile) as x,y,z (m); tiles are aligned to the origin of w.
     #[arg(long, value_parser = parse_triple, default_value = "5,5,2")]
     pub domain: Vector3<f64>,
@@ -97,18 +111,40 @@ pub struct GpArgs {
     pub margin: Option<f64>,
 }
 
-/// The optional hyperparameter fit.
+impl GpArgs {
+    /// Whether any of the fitted hyperparameters was given.
+    fn any_given(&self) -> bool {
+        self.sigma2_se.is_some() || self.sigma2_noise.is_some() || self.l2.is_some()
+    }
+
+    /// The given hyperparameters, the paper's for the others.
+    fn hyper(&self) -> Hyper {
+        let paper = Hyper::default();
+        Hyper {
+            sigma2_lin: self.sigma2_lin.unwrap_or(paper.sigma2_lin),
+            sigma2_se: self.sigma2_se.unwrap_or(paper.sigma2_se),
+            l2: self.l2.unwrap_or(paper.l2),
+            sigma2_noise: self.sigma2_noise.unwrap_or(paper.sigma2_noise),
+        }
+    }
+}
+
+/// The hyperparameter fit.
 #[derive(Args, Debug, Clone)]
 #[command(next_help_heading = "Hyperparameter fit")]
 pub struct FitArgs {
-    /// Fit σ²_SE, l² and σ²_noise by marginal likelihood (Nelder–Mead on a
-    /// subsample) before building, starting from the values above.
-    #[arg(long)]
+    /// Fit σ²_SE, l² and σ²_noise by marginal likelihood (L-BFGS with the
+    /// analytic gradient, several starts) even though some are given. Without
+    /// any of --sigma2-se, --l2, --sigma2-noise the fit runs anyway.
+    #[arg(long, conflicts_with = "no_fit")]
     pub fit: bool,
-    /// Most samples used by --fit.
+    /// Do not fit: use the given hyperparameters and the paper's for the rest.
+    #[arg(long)]
+    pub no_fit: bool,
+    /// Most samples used by the fit.
     #[arg(long, default_value_t = FitOptions::default().max_samples)]
     pub fit_samples: usize,
-    /// Most tiles used by --fit (those with the most samples).
+    /// Most patches (1.5 × 1.5 m) used by the fit, those with the most samples.
     #[arg(long, default_value_t = FitOptions::default().max_tiles)]
     pub fit_tiles: usize,
 }
@@ -153,17 +189,14 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
     )?;
     let start = Instant::now();
     let mut params = BuildParams {
-        hyper: Hyper {
-            sigma2_lin: args.gp.sigma2_lin,
-            sigma2_se: args.gp.sigma2_se,
-            l2: args.gp.l2,
-            sigma2_noise: args.gp.sigma2_noise,
-        },
+        hyper: args.gp.hyper(),
         basis: args.gp.basis,
         core: args.gp.domain,
         overlap: args.gp.overlap,
         margin: args.gp.margin,
         lambda: args.lambda,
+        max_distance: args.max_distance,
+        height_band: args.height_band,
         max_std: args.max_std,
     };
     params
@@ -202,7 +235,10 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
     if args.method.method == super::map_kernel::Method::Kernel {
         return super::map_kernel::build(&args.method, args.lambda, samples, &args.out, ui, start);
     }
-    if args.fit.fit {
+    let fit = args.fit.fit || !(args.fit.no_fit || args.gp.any_given());
+    let mut fit_note = "none";
+    if fit {
+        let t_fit = Instant::now();
         let options = FitOptions {
             max_samples: args.fit.fit_samples,
             max_tiles: args.fit.fit_tiles,
@@ -211,38 +247,53 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
         let report = fit_hyper(samples, &params, &options)?;
         let h = report.hyper;
         ui.info(format!(
-            "fit ({} samples, {} tiles, {} evaluations): sigma2-se {:.4} l2 {:.4} sigma2-noise {:.4}; \
+            "fit ({} samples, {} patches, {} evaluations, {:.2} s): sigma2-se {:.4} l2 {:.4} \
+             sigma2-noise {:.4} (l {:.3} m, field variation {:.2} µT, noise {:.2} µT); \
              log-likelihood {:.1} -> {:.1}",
             report.samples,
             report.tiles,
             report.evaluations,
+            t_fit.elapsed().as_secs_f64(),
             h.sigma2_se,
             h.l2,
             h.sigma2_noise,
+            h.length_scale(),
+            (h.sigma2_se / h.l2).sqrt(),
+            h.sigma2_noise.sqrt(),
             report.initial_log_likelihood,
             report.log_likelihood
         ));
         if report.l2_at_bound() {
             ui.info(format!(
-                "warning: the fitted l2 sits at the bound of its range [{:.3}, {:.3}] m²; \
-                 at the lower bound, more --basis functions (or a smaller --domain) would \
-                 let it go shorter",
+                "warning: the fitted l2 sits at a bound of its range [{:.3}, {:.3}] m²",
                 report.l2_range.0, report.l2_range.1
             ));
         }
         params.hyper = h;
+        fit_note = "lbfgs";
     }
     let t_build = Instant::now();
     let bar = Bar(ui.progress(0, "map build"));
-    let built = build_map(samples, &params, &bar)?;
+    let mut built = build_map(samples, &params, &bar)?;
     bar.0.finish_and_clear();
+    built.map.meta = built.map.meta.with("fit", fit_note);
+    if built.basis_capped {
+        ui.info(format!(
+            "warning: l = {:.3} m asks for more than {} basis functions on a {:?} m tile; \
+             held there (a smaller --domain would resolve it)",
+            params.hyper.length_scale(),
+            maght::map::build::MAX_AUTO_BASIS,
+            params.core.as_slice()
+        ));
+    }
     let build_s = t_build.elapsed().as_secs_f64();
     if built.map.is_empty() {
         anyhow::bail!(Error::param(
             "max_std",
             format!(
                 "{} µT keeps no lattice node ({} nodes predicted); raise it",
-                params.max_std, built.predicted
+                params.max_std(),
+                built.predicted
             ),
         ));
     }
@@ -261,11 +312,19 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
     }
     map_csv::write_map(&args.out, &built.map)?;
     ui.info(format!(
-        "{} tiles solved; kept {} of {} nodes (std < {} µT); GP {:.2} s, total {:.2} s; wrote {}",
+        "{} tiles solved ({} basis functions); kept {} of {} nodes within {:.3} m of the survey \
+         and {:.3} m of its heights (std < {:.3} µT); GP {:.2} s, total {:.2} s; wrote {}",
         built.tiles,
+        if built.basis.0 == built.basis.1 {
+            built.basis.0.to_string()
+        } else {
+            format!("{}-{}", built.basis.0, built.basis.1)
+        },
         built.map.len(),
         built.predicted,
-        params.max_std,
+        params.max_distance(),
+        params.height_band(),
+        params.max_std(),
         build_s,
         start.elapsed().as_secs_f64(),
         args.out.display()

@@ -51,6 +51,7 @@
 //! depend on the number of threads.
 
 use super::gp::{Basis, Domain, Hyper, NormalEquations, Posterior};
+use super::kernel::Support;
 use super::{MagneticMap, bco_index, bco_lattice};
 use crate::error::{Error, Result};
 use crate::recording::PlacedSample;
@@ -63,38 +64,48 @@ use std::collections::BTreeMap;
 pub type TileKey = [i64; 3];
 
 /// Parameters of `maght map build`. Defaults are the paper's (GP) and this
-/// crate's (tiling, `max_std`).
+/// crate's (tiling, basis size, support, `max_std`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BuildParams {
     /// GP hyperparameters.
     pub hyper: Hyper,
-    /// Basis functions per tile. Paper: 512.
-    pub basis: usize,
+    /// Basis functions per tile; `None`: enough for the length scale
+    /// ([`BuildParams::basis_for`]). Paper: 512.
+    pub basis: Option<usize>,
     /// Size of a tile's core (m). Paper's domain: 5 × 5 × 2.
     pub core: Vector3<f64>,
     /// How far beyond its core a tile takes data (m); the blending region is
     /// `overlap` wide, centred on the core faces. Default 1, 1, 0.5.
     pub overlap: Vector3<f64>,
-    /// Margin between a tile's data box and its Dirichlet box (m);
-    /// `None`: 1.5 times the SE length scale.
+    /// Margin between a tile's data (and the nodes it predicts) and its
+    /// Dirichlet box (m); `None`: 1.5 times the SE length scale.
     pub margin: Option<f64>,
     /// BCO lattice step λ (m). Paper: 0.5.
     pub lambda: f64,
+    /// Largest horizontal distance from a node to a survey sample (m);
+    /// `None`: the larger of 1.5 λ and l / 2 ([`BuildParams::max_distance`]).
+    pub max_distance: Option<f64>,
+    /// Largest vertical distance from a node to that sample (m); `None`: λ/2
+    /// ([`BuildParams::height_band`]).
+    pub height_band: Option<f64>,
     /// Nodes whose posterior std ([`super::gp::Prediction::std`]) is not
-    /// below this are dropped (µT). Default [`DEFAULT_MAX_STD`].
-    pub max_std: f64,
+    /// below this are dropped (µT); `None`: [`DEFAULT_STD_FRACTION`] of the
+    /// prior std of the field's variation ([`BuildParams::max_std`]).
+    pub max_std: Option<f64>,
 }
 
 impl Default for BuildParams {
     fn default() -> Self {
         Self {
             hyper: Hyper::default(),
-            basis: 512,
+            basis: None,
             core: Vector3::new(5.0, 5.0, 2.0),
             overlap: Vector3::new(1.0, 1.0, 0.5),
             margin: None,
             lambda: 0.5,
-            max_std: DEFAULT_MAX_STD,
+            max_distance: None,
+            height_band: None,
+            max_std: None,
         }
     }
 }
@@ -103,19 +114,30 @@ impl Default for BuildParams {
 /// few matrices of `basis²` doubles (0.5 GB each at this bound) per thread.
 pub const MAX_BASIS: usize = 8192;
 
+/// Largest basis [`BuildParams::basis_for`] chooses by itself: a tile then
+/// costs about 0.5 s to factor on one core; a shorter length scale on a
+/// large tile is held at this many functions (and the build says so).
+pub const MAX_AUTO_BASIS: usize = 2000;
+
+/// Fewest basis functions [`BuildParams::basis_for`] chooses.
+const MIN_AUTO_BASIS: usize = 64;
+
+/// The highest frequency the basis must hold, in units of 1 / l: the field
+/// (the potential's gradient) has the spectrum `ω⁴ exp(−ω² l² / 2)` per
+/// shell, of which `ω l > 3.5` holds 3 % (a χ distribution with five
+/// degrees of freedom).
+pub const OMEGA_TIMES_L: f64 = 3.5;
+
 /// Largest number of lattice nodes one tile may predict (about 800 MB of
 /// intermediate results): guards against a `lambda` far too fine for the tiles.
 const MAX_NODES_PER_TILE: f64 = 1e7;
 
-/// Default of [`BuildParams::max_std`] (µT). Far from data the posterior
-/// std is the prior's, 11–13 µT with the paper's hyperparameters
-/// (`σ_SE / l` per component plus the constant field); 2 µT keeps the nodes
-/// where the walk removed over 97 % of that variance. On the fixture survey
-/// of `docs/map_build_results.md` the nodes it keeps lie within 0.8 m of the
-/// walk and have an RMS field error of 1.2 µT, well inside the localizer's
-/// largest matching radius δmax = 3 µT; at 3 µT the kept-node error grows
-/// to 1.7 µT, at 4 µT to 2.6 µT.
-pub const DEFAULT_MAX_STD: f64 = 2.0;
+/// Default of [`BuildParams::max_std`] as a fraction of the prior std of the
+/// field's variation, `σ_SE / l` per component: nodes are kept where the
+/// survey removed at least 1 − 0.6² = 64 % of the prior variance. Chosen
+/// from the leave-one-pass-out calibration of `docs/map_build_results.md`
+/// (section "Calibration"), where a single walked pass keeps its walked band.
+pub const DEFAULT_STD_FRACTION: f64 = 0.6;
 
 impl BuildParams {
     /// The Dirichlet margin in use (m).
@@ -123,13 +145,41 @@ impl BuildParams {
         self.margin.unwrap_or(1.5 * self.hyper.length_scale())
     }
 
+    /// The horizontal reach of the survey in use (m).
+    pub fn max_distance(&self) -> f64 {
+        self.max_distance
+            .unwrap_or((1.5 * self.lambda).max(0.5 * self.hyper.length_scale()))
+    }
+
+    /// The vertical band around the surveyed heights in use (m).
+    pub fn height_band(&self) -> f64 {
+        self.height_band.unwrap_or(0.5 * self.lambda)
+    }
+
+    /// The std threshold in use (µT).
+    pub fn max_std(&self) -> f64 {
+        self.max_std.unwrap_or_else(|| {
+            DEFAULT_STD_FRACTION * (self.hyper.sigma2_se / self.hyper.l2).sqrt()
+        })
+    }
+
+    /// The basis size for a tile on `domain`: the given one, or the number
+    /// of eigenfunctions with `ω ≤ 3.5 / l` ([`OMEGA_TIMES_L`]), at least
+    /// 64 and at most [`MAX_AUTO_BASIS`].
+    pub fn basis_for(&self, domain: &Domain) -> usize {
+        self.basis.unwrap_or_else(|| {
+            let omega = OMEGA_TIMES_L / self.hyper.length_scale();
+            Basis::count_below(domain, omega, MAX_AUTO_BASIS).max(MIN_AUTO_BASIS)
+        })
+    }
+
     /// Checks every parameter's range.
     pub fn validate(&self) -> Result<()> {
         self.hyper.validate()?;
-        if self.basis == 0 || self.basis > MAX_BASIS {
+        if let Some(b) = self.basis.filter(|&b| b == 0 || b > MAX_BASIS) {
             return Err(Error::param(
                 "basis",
-                format!("must be between 1 and {MAX_BASIS}, got {}", self.basis),
+                format!("must be between 1 and {MAX_BASIS}, got {b}"),
             ));
         }
         for d in 0..3 {
@@ -170,12 +220,14 @@ impl BuildParams {
                 ),
             ));
         }
-        if self.max_std.is_nan() || self.max_std <= 0.0 {
+        if self.max_std().is_nan() || self.max_std() <= 0.0 {
             return Err(Error::param(
                 "max_std",
-                format!("must be positive, got {}", self.max_std),
+                format!("must be positive, got {}", self.max_std()),
             ));
         }
+        positive("max_distance", self.max_distance())?;
+        non_negative("height_band", self.height_band())?;
         Ok(())
     }
 }
@@ -277,6 +329,24 @@ impl Tiling {
         keys
     }
 
+    /// For each solved tile (a key of `tiles`), the indices of the `nodes`
+    /// it predicts: those where its weight is positive, in node order.
+    pub fn nodes_per_tile(
+        &self,
+        nodes: &[Vector3<f64>],
+        tiles: &BTreeMap<TileKey, Vec<u32>>,
+    ) -> BTreeMap<TileKey, Vec<u32>> {
+        let mut out: BTreeMap<TileKey, Vec<u32>> = BTreeMap::new();
+        for (n, p) in nodes.iter().enumerate() {
+            for key in self.tiles_containing(p) {
+                if tiles.contains_key(&key) && self.weight(key, p) > 0.0 {
+                    out.entry(key).or_default().push(n as u32);
+                }
+            }
+        }
+        out
+    }
+
     /// The tiles holding data and, for each, the indices of its samples in
     /// sample order.
     pub fn assign(&self, samples: &[PlacedSample]) -> Result<BTreeMap<TileKey, Vec<u32>>> {
@@ -342,16 +412,46 @@ pub trait Progress: Sync {
 
 impl Progress for () {}
 
-/// Accumulates and solves one tile.
-fn solve_tile(
-    tiling: &Tiling,
+/// The Dirichlet box of a tile: the bounding box of its samples grown by the
+/// survey's reach and band (where it may predict) but not beyond its blend
+/// box, and of `nodes` (the lattice nodes it does predict), grown by the
+/// margin. A tile with data at
+/// one height gets a box only about `band + 2 · margin` tall, so its basis
+/// spends its functions on the horizontal detail of a planar survey.
+pub fn tile_domain(
     params: &BuildParams,
+    tiling: &Tiling,
     key: TileKey,
+    samples: &[PlacedSample],
+    indices: &[u32],
+    nodes: &[Vector3<f64>],
+) -> Option<Domain> {
+    let first = samples.get(*indices.first()? as usize)?.position;
+    let (lo, hi) = indices
+        .iter()
+        .map(|&i| samples[i as usize].position)
+        .fold((first, first), |(lo, hi), p| (lo.inf(&p), hi.sup(&p)));
+    // Where the tile may predict: the samples' reach, within its blend box.
+    let reach = params.max_distance();
+    let pad = Vector3::new(reach, reach, params.height_band());
+    let (blo, bhi) = tiling.blend_box(key);
+    let (plo, phi) = ((lo - pad).sup(&blo).inf(&lo), (hi + pad).inf(&bhi).sup(&hi));
+    let (lo, hi) = nodes
+        .iter()
+        .fold((plo, phi), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
+    let margin = Vector3::repeat(params.margin().max(1e-3));
+    Some(Domain::from_corners(lo - margin, hi + margin))
+}
+
+/// Accumulates and solves one tile on `domain`.
+fn solve_tile(
+    params: &BuildParams,
+    domain: Domain,
     samples: &[PlacedSample],
     indices: &[u32],
     progress: &dyn Progress,
 ) -> Result<Posterior> {
-    let basis = Basis::new(tiling.domain(key), params.basis)?;
+    let basis = Basis::new(domain, params.basis_for(&domain))?;
     let mut normal = NormalEquations::new(basis);
     for chunk in indices.chunks(4096) {
         for &i in chunk {
@@ -363,14 +463,6 @@ fn solve_tile(
     normal.finish().posterior(&params.hyper)
 }
 
-/// The lattice nodes a tile predicts: those of its blend box with a positive weight.
-fn tile_nodes(tiling: &Tiling, key: TileKey, lambda: f64) -> Vec<([i64; 3], Vector3<f64>)> {
-    let (lo, hi) = tiling.blend_box(key);
-    let mut nodes = lattice_nodes(lo, hi, lambda);
-    nodes.retain(|(_, p)| tiling.weight(key, p) > 0.0);
-    nodes
-}
-
 /// The result of [`build_map`].
 #[derive(Debug, Clone)]
 pub struct BuiltMap {
@@ -378,19 +470,38 @@ pub struct BuiltMap {
     pub map: MagneticMap,
     /// Number of tiles solved.
     pub tiles: usize,
-    /// Lattice nodes predicted before the `max_std` filter.
+    /// Lattice nodes predicted (those the survey covers) before the
+    /// `max_std` filter.
     pub predicted: usize,
+    /// Smallest and largest basis size of the tiles.
+    pub basis: (usize, usize),
+    /// Whether some tile's basis was held at [`MAX_AUTO_BASIS`] below what
+    /// the length scale asks for.
+    pub basis_capped: bool,
 }
 
 /// One tile's contribution to one node: `(Σ w·mean, Σ w·std, Σ w)`.
 type Contribution = (Vector3<f64>, f64, f64);
 
-/// One tile's contributions: node index, node position, contribution.
-type TileContributions = Vec<([i64; 3], Vector3<f64>, Contribution)>;
+/// The nodes the survey covers ([`Support`]), in lattice order.
+pub fn covered_nodes(samples: &[PlacedSample], params: &BuildParams) -> Result<Vec<Vector3<f64>>> {
+    let support = Support::new(
+        samples,
+        params.lambda,
+        params.max_distance(),
+        params.height_band(),
+    )?;
+    let candidates = support.candidates()?;
+    Ok(candidates
+        .into_par_iter()
+        .filter(|p| support.covers(p))
+        .collect())
+}
 
-/// Builds the map of `samples` (positions and fields in `w`): solves every
-/// tile holding data, predicts the lattice nodes of its blend box, blends,
-/// and keeps the nodes whose posterior std is below `params.max_std`.
+/// Builds the map of `samples` (positions and fields in `w`): the lattice
+/// nodes within the survey's reach and height band ([`covered_nodes`]),
+/// each predicted by every solved tile whose blend box holds it, blended,
+/// and kept where the posterior std is below [`BuildParams::max_std`].
 pub fn build_map(
     samples: &[PlacedSample],
     params: &BuildParams,
@@ -398,45 +509,81 @@ pub fn build_map(
 ) -> Result<BuiltMap> {
     params.validate()?;
     let tiling = Tiling::new(params);
-    let tiles: Vec<(TileKey, Vec<u32>)> = tiling.assign(samples)?.into_iter().collect();
-    let total: usize = tiles
+    let tiles = tiling.assign(samples)?;
+    let nodes = covered_nodes(samples, params)?;
+    let blocks = tiling.nodes_per_tile(&nodes, &tiles);
+    if let Some(n) = blocks
+        .values()
+        .map(Vec::len)
+        .max()
+        .filter(|&n| n as f64 > MAX_NODES_PER_TILE)
+    {
+        return Err(Error::param(
+            "lambda",
+            format!(
+                "{} is too fine for the domain {:?}: {n} lattice nodes in one tile \
+                 (at most {MAX_NODES_PER_TILE:.0})",
+                params.lambda,
+                params.core.as_slice()
+            ),
+        ));
+    }
+    let empty = Vec::new();
+    let work: Vec<(TileKey, &Vec<u32>, &Vec<u32>)> = tiles
         .iter()
-        .map(|(key, idx)| idx.len() + tile_nodes(&tiling, *key, params.lambda).len())
-        .sum();
+        .map(|(key, idx)| (*key, idx, blocks.get(key).unwrap_or(&empty)))
+        .collect();
+    let total: usize = work.iter().map(|(_, i, n)| i.len() + n.len()).sum();
     progress.start(total as u64);
-    let per_tile: Vec<TileContributions> = tiles
+    let per_tile: Vec<(Vec<Contribution>, usize, bool)> = work
         .par_iter()
-        .map(|(key, idx)| {
-            let posterior = solve_tile(&tiling, params, *key, samples, idx, progress)?;
-            let nodes = tile_nodes(&tiling, *key, params.lambda);
-            let points: Vec<Vector3<f64>> = nodes.iter().map(|(_, p)| *p).collect();
+        .map(|(key, idx, block)| {
+            let points: Vec<Vector3<f64>> = block.iter().map(|&n| nodes[n as usize]).collect();
+            let Some(domain) = tile_domain(params, &tiling, *key, samples, idx, &points) else {
+                return Ok((Vec::new(), 0, false));
+            };
+            let m = params.basis_for(&domain);
+            let capped = params.basis.is_none()
+                && m >= MAX_AUTO_BASIS
+                && Basis::count_below(
+                    &domain,
+                    OMEGA_TIMES_L / params.hyper.length_scale(),
+                    MAX_AUTO_BASIS + 1,
+                ) > MAX_AUTO_BASIS;
+            let posterior = solve_tile(params, domain, samples, idx, progress)?;
             let predictions = posterior.predict_many(&points);
             drop(posterior);
-            progress.advance(nodes.len() as u64);
-            Ok(nodes
-                .into_iter()
+            progress.advance(points.len() as u64);
+            let contributions = points
+                .iter()
                 .zip(predictions)
-                .map(|((index, p), (mean, std))| {
-                    let w = tiling.weight(*key, &p);
-                    (index, p, (mean * w, std * w, w))
+                .map(|(p, (mean, std))| {
+                    let w = tiling.weight(*key, p);
+                    (mean * w, std * w, w)
                 })
-                .collect())
+                .collect();
+            Ok((contributions, m, capped))
         })
         .collect::<Result<_>>()?;
     // Sum in tile order (the order of `per_tile`), whatever the threads did.
-    let mut nodes: BTreeMap<[i64; 3], (Vector3<f64>, Contribution)> = BTreeMap::new();
-    for tile in per_tile {
-        for (index, p, (m, s, w)) in tile {
-            let e = nodes
-                .entry(index)
-                .or_insert((p, (Vector3::zeros(), 0.0, 0.0)));
-            e.1.0 += m;
-            e.1.1 += s;
-            e.1.2 += w;
+    let mut sums: Vec<Contribution> = vec![(Vector3::zeros(), 0.0, 0.0); nodes.len()];
+    let (mut lo, mut hi, mut capped) = (usize::MAX, 0, false);
+    for ((_, _, block), (contributions, m, c)) in work.iter().zip(&per_tile) {
+        if *m > 0 {
+            lo = lo.min(*m);
+            hi = hi.max(*m);
+        }
+        capped |= *c;
+        for (&n, (m, s, w)) in block.iter().zip(contributions) {
+            let e = &mut sums[n as usize];
+            e.0 += m;
+            e.1 += s;
+            e.2 += w;
         }
     }
-    let predicted = nodes.len();
+    let lo = lo.min(hi);
     let h = &params.hyper;
+    let max_std = params.max_std();
     let mut map = MagneticMap {
         meta: super::MapMeta::lattice(params.lambda)
             .with("builder", "gp")
@@ -444,15 +591,29 @@ pub fn build_map(
             .with_number("sigma2_se", h.sigma2_se)
             .with_number("l2", h.l2)
             .with_number("sigma2_noise", h.sigma2_noise)
-            .with("basis", params.basis)
-            .with_number("max_std", params.max_std),
+            .with(
+                "basis",
+                if lo == hi {
+                    lo.to_string()
+                } else {
+                    format!("{lo}-{hi}")
+                },
+            )
+            .with_number("max_distance", params.max_distance())
+            .with_number("height_band", params.height_band())
+            .with_number("max_std", max_std),
         ..MagneticMap::default()
     };
     let mut std = Vec::new();
-    for (_, (p, (m, s, w))) in nodes {
+    let mut predicted = 0;
+    for (p, (m, s, w)) in nodes.iter().zip(sums) {
+        if w <= 0.0 {
+            continue;
+        }
+        predicted += 1;
         let s = s / w;
-        if s < params.max_std {
-            map.positions.push(p);
+        if s < max_std {
+            map.positions.push(*p);
             map.fields.push(m / w);
             std.push(s);
         }
@@ -462,11 +623,14 @@ pub fn build_map(
         map,
         tiles: tiles.len(),
         predicted,
+        basis: (lo, hi),
+        basis_capped: capped,
     })
 }
 
-/// All solved tiles of a build kept in memory, to predict anywhere (for
-/// tests and analysis; [`build_map`] streams them instead).
+/// All solved tiles of a build kept in memory, to predict anywhere the
+/// survey covers (for tests and analysis; [`build_map`] streams them
+/// instead).
 #[derive(Debug, Clone)]
 pub struct TiledGp {
     tiling: Tiling,
@@ -474,14 +638,17 @@ pub struct TiledGp {
 }
 
 impl TiledGp {
-    /// Solves every tile holding data.
+    /// Solves every tile holding data, each on its [`tile_domain`].
     pub fn fit(samples: &[PlacedSample], params: &BuildParams) -> Result<TiledGp> {
         params.validate()?;
         let tiling = Tiling::new(params);
         let tiles: Vec<(TileKey, Vec<u32>)> = tiling.assign(samples)?.into_iter().collect();
         let tiles = tiles
             .par_iter()
-            .map(|(key, idx)| Ok((*key, solve_tile(&tiling, params, *key, samples, idx, &())?)))
+            .filter_map(|(key, idx)| {
+                let domain = tile_domain(params, &tiling, *key, samples, idx, &[])?;
+                Some(solve_tile(params, domain, samples, idx, &()).map(|p| (*key, p)))
+            })
             .collect::<Result<_>>()?;
         Ok(TiledGp { tiling, tiles })
     }
@@ -497,12 +664,12 @@ impl TiledGp {
     }
 
     /// The blended mean field and std at `x`, `None` where no solved tile
-    /// has a positive weight.
+    /// whose Dirichlet box holds `x` has a positive weight there.
     pub fn predict(&self, x: &Vector3<f64>) -> Option<(Vector3<f64>, f64)> {
         let (mut m, mut s, mut w) = (Vector3::zeros(), 0.0, 0.0);
         for (key, posterior) in &self.tiles {
             let wt = self.tiling.weight(*key, x);
-            if wt > 0.0 {
+            if wt > 0.0 && posterior.basis().domain().contains(x) {
                 let p = posterior.predict(x);
                 m += p.mean * wt;
                 s += p.std() * wt;

@@ -208,6 +208,33 @@ impl Basis {
         })
     }
 
+    /// How many Dirichlet eigenfunctions of `domain` have an angular
+    /// frequency `√λ_j` of at most `omega` (rad/m): the basis size that
+    /// represents the SE spectrum up to `omega` (see
+    /// [`super::build::BuildParams::basis_for`]). Counted exactly, by
+    /// enumerating the index triples; saturates at `limit`.
+    pub fn count_below(domain: &Domain, omega: f64, limit: usize) -> usize {
+        let k: [f64; 3] = std::array::from_fn(|d| PI / (2.0 * domain.half[d]));
+        let c2 = omega * omega;
+        let mut count = 0usize;
+        let mut n1 = 1u32;
+        while (k[0] * n1 as f64).powi(2) <= c2 {
+            let e1 = (k[0] * n1 as f64).powi(2);
+            let mut n2 = 1u32;
+            while e1 + (k[1] * n2 as f64).powi(2) <= c2 {
+                let e2 = e1 + (k[1] * n2 as f64).powi(2);
+                // n3 from 1 to the largest with e2 + (k3 n3)² ≤ ω².
+                count += ((c2 - e2).sqrt() / k[2]).floor() as usize;
+                if count >= limit {
+                    return limit;
+                }
+                n2 += 1;
+            }
+            n1 += 1;
+        }
+        count
+    }
+
     /// Number of basis functions m.
     pub fn len(&self) -> usize {
         self.modes.len()
@@ -493,6 +520,78 @@ impl Gram {
         let s2 = hyper.sigma2_noise;
         let quad = (self.yty - w.rhs.dot(&w.weights)) / s2;
         Ok(-0.5 * ((n - m) * s2.ln() + w.chol.ln_determinant() + quad + n * (2.0 * PI).ln()))
+    }
+}
+
+/// The gradient of [`Gram::log_marginal_likelihood`] with respect to the
+/// logarithms of the hyperparameters, `∂ log p / ∂ log θ`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogGradient {
+    /// With respect to log σ²_lin.
+    pub sigma2_lin: f64,
+    /// With respect to log σ²_SE (l² fixed).
+    pub sigma2_se: f64,
+    /// With respect to log l² (σ²_SE fixed).
+    pub l2: f64,
+    /// With respect to log σ²_noise.
+    pub sigma2_noise: f64,
+}
+
+impl Gram {
+    /// The log marginal likelihood and its analytic gradient with respect to
+    /// the log hyperparameters. With the whitened system of
+    /// [`Gram::log_marginal_likelihood`] (`Ã w̃ = ỹ`, prior variances `λ_j`,
+    /// `σ² = σ²_noise`), `Z = ΦΛΦᵀ + σ²I` and `μ = Λ^{1/2} w̃`:
+    ///
+    /// ```text
+    /// ∂(−2 log p)/∂λ_j · λ_j = 1 − σ² (Ã⁻¹)_jj − w̃_j²
+    ///                        (= λ_j [(ΦᵀZ⁻¹Φ)_jj − (ΦᵀZ⁻¹y)_j²],
+    ///                          ΦᵀZ⁻¹Φ = Λ⁻¹ − σ²Λ⁻¹A⁻¹Λ⁻¹, ΦᵀZ⁻¹y = Λ⁻¹μ)
+    /// ∂(−2 log p)/∂ log σ²   = (n − M) + σ² tr Ã⁻¹ − (yᵀy − ỹᵀw̃)/σ² + |w̃|²
+    /// ```
+    ///
+    /// and the chain rule through `log λ_j`: 1 for σ²_lin (constant-field
+    /// weights) and σ²_SE (basis weights), `3/2 − ω_j² l²/2` for l². Costs
+    /// one Cholesky factorisation and one triangular inverse (`⅔ M³`).
+    pub fn log_marginal_likelihood_and_gradient(
+        &self,
+        hyper: &Hyper,
+    ) -> Result<(f64, LogGradient)> {
+        let w = self.whiten(hyper)?;
+        let n = 3.0 * self.samples as f64;
+        let m = w.sqrt_prior.len();
+        let s2 = hyper.sigma2_noise;
+        let fit = w.rhs.dot(&w.weights);
+        let quad = (self.yty - fit) / s2;
+        let value =
+            -0.5 * ((n - m as f64) * s2.ln() + w.chol.ln_determinant() + quad + n * (2.0 * PI).ln());
+        // diag(Ã⁻¹) = squared column norms of L⁻¹ (Ã⁻¹ = L⁻ᵀ L⁻¹).
+        let mut inv_l = DMatrix::identity(m, m);
+        solve_lower_blocked(w.chol.l_dirty(), &mut inv_l.columns_mut(0, m));
+        let diag: Vec<f64> = (0..m).map(|j| inv_l.column(j).norm_squared()).collect();
+        let (mut g_lin, mut g_se, mut g_l2) = (0.0, 0.0, 0.0);
+        let mut trace = 0.0;
+        for j in 0..m {
+            trace += diag[j];
+            let g = 1.0 - s2 * diag[j] - w.weights[j] * w.weights[j];
+            if j < LINEAR_WEIGHTS {
+                g_lin += g;
+            } else {
+                let omega = self.basis.omega[j - LINEAR_WEIGHTS];
+                g_se += g;
+                g_l2 += g * (1.5 - 0.5 * omega * omega * hyper.l2);
+            }
+        }
+        let g_noise = (n - m as f64) + s2 * trace - quad + w.weights.norm_squared();
+        Ok((
+            value,
+            LogGradient {
+                sigma2_lin: -0.5 * g_lin,
+                sigma2_se: -0.5 * g_se,
+                l2: -0.5 * g_l2,
+                sigma2_noise: -0.5 * g_noise,
+            },
+        ))
     }
 }
 

@@ -221,6 +221,122 @@ impl<'a> KernelRegression<'a> {
     }
 }
 
+/// Where a survey constrains the field: the points within `reach` of a
+/// sample horizontally and within `band` of it vertically (a cylinder
+/// around every sample; see the module documentation, "Which nodes"). Both
+/// lattice maps keep only such nodes: the kernel map here and the GP map of
+/// [`super::build`], whose prediction a metre above a one-height survey is
+/// the prior's guess, not the survey's.
+pub struct Support {
+    points: Vec<Vector3<f64>>,
+    tree: Option<ImmutableKdTree<f64, 3>>,
+    lambda: f64,
+    reach: f64,
+    band: f64,
+}
+
+impl Support {
+    /// The support of `samples` (positions in `w`) for the lattice of step
+    /// `lambda` (m).
+    pub fn new(samples: &[PlacedSample], lambda: f64, reach: f64, band: f64) -> Result<Self> {
+        positive("lambda", lambda)?;
+        positive("max_distance", reach)?;
+        non_negative("height_band", band)?;
+        let points: Vec<Vector3<f64>> = samples.iter().map(|s| s.position).collect();
+        let tree = if points.is_empty() {
+            None
+        } else {
+            let raw: Vec<[f64; 3]> = points.iter().map(|&p| p.into()).collect();
+            Some(
+                ImmutableKdTree::<f64, 3>::new_from_slice(&raw)
+                    .map_err(|e| Error::Internal(format!("survey support: {e:?}")))?,
+            )
+        };
+        Ok(Self {
+            points,
+            tree,
+            lambda,
+            reach,
+            band,
+        })
+    }
+
+    /// The horizontal reach (m).
+    pub fn reach(&self) -> f64 {
+        self.reach
+    }
+
+    /// The vertical band (m).
+    pub fn band(&self) -> f64 {
+        self.band
+    }
+
+    /// Whether some sample lies within the reach and band of `x`.
+    pub fn covers(&self, x: &Vector3<f64>) -> bool {
+        let Some(tree) = &self.tree else {
+            return false;
+        };
+        let eps = 1e-9 * self.lambda;
+        let radius = (self.reach * self.reach + self.band * self.band).sqrt() + eps;
+        let q: [f64; 3] = (*x).into();
+        tree.query(&q)
+            .within::<SquaredEuclidean<f64>>(radius * radius)
+            .unsorted()
+            .execute()
+            .iter()
+            .any(|n| {
+                let d = self.points[n.item as usize] - x;
+                d.xy().norm_squared() <= self.reach * self.reach + eps && d.z.abs() <= self.band + eps
+            })
+    }
+
+    /// The nodes of the origin-anchored BCO lattice
+    /// ([`super::build::lattice_nodes`]) that may be covered: every node of
+    /// a column within the reach of a sample, between that column's lowest
+    /// and highest sample ± the band, in lattice order (x-major, then y,
+    /// then z). A superset of the covered nodes; filter with
+    /// [`Support::covers`]. An error when there would be more than
+    /// 2·10⁸ (a step far too fine for the survey's extent).
+    pub fn candidates(&self) -> Result<Vec<Vector3<f64>>> {
+        let (lambda, reach, band) = (self.lambda, self.reach, self.band);
+        let eps = 1e-9 * lambda;
+        let mut columns: BTreeMap<(i64, i64), (f64, f64)> = BTreeMap::new();
+        for p in &self.points {
+            let i0 = ((p.x - reach) / lambda).ceil() as i64;
+            let i1 = ((p.x + reach) / lambda).floor() as i64;
+            let j0 = ((p.y - reach) / lambda).ceil() as i64;
+            let j1 = ((p.y + reach) / lambda).floor() as i64;
+            for i in i0..=i1 {
+                for j in j0..=j1 {
+                    let (dx, dy) = (i as f64 * lambda - p.x, j as f64 * lambda - p.y);
+                    if dx * dx + dy * dy <= reach * reach + eps {
+                        let e = columns.entry((i, j)).or_insert((p.z, p.z));
+                        e.0 = e.0.min(p.z);
+                        e.1 = e.1.max(p.z);
+                    }
+                }
+                if columns.len() > MAX_CANDIDATES {
+                    return Err(too_many(lambda));
+                }
+            }
+        }
+        let mut candidates = Vec::new();
+        for (&(i, j), &(zlo, zhi)) in &columns {
+            let shift = if (i + j).rem_euclid(2) == 1 { 0.5 } else { 0.0 };
+            let k0 = ((zlo - band - eps) / lambda - shift).ceil() as i64;
+            let k1 = ((zhi + band + eps) / lambda - shift).floor() as i64;
+            for k in k0..=k1 {
+                candidates.push(Vector3::new(i as f64, j as f64, k as f64 + shift) * lambda);
+            }
+            if candidates.len() > MAX_CANDIDATES {
+                return Err(too_many(lambda));
+            }
+        }
+        Ok(candidates)
+    }
+
+}
+
 /// The result of [`build_kernel_map`].
 #[derive(Debug, Clone)]
 pub struct KernelMap {
@@ -240,56 +356,17 @@ pub fn build_kernel_map(samples: &[PlacedSample], params: &KernelParams) -> Resu
     let band = params.height_band();
     let eps = 1e-9 * lambda;
     let regression = KernelRegression::new(samples, h, params.cutoff)?;
-
-    // The lattice columns within `reach` of a sample, each with the hull of
-    // heights its samples ask for.
-    let mut columns: BTreeMap<(i64, i64), (f64, f64)> = BTreeMap::new();
-    for s in samples {
-        let p = s.position;
-        let i0 = ((p.x - reach) / lambda).ceil() as i64;
-        let i1 = ((p.x + reach) / lambda).floor() as i64;
-        let j0 = ((p.y - reach) / lambda).ceil() as i64;
-        let j1 = ((p.y + reach) / lambda).floor() as i64;
-        for i in i0..=i1 {
-            for j in j0..=j1 {
-                let (dx, dy) = (i as f64 * lambda - p.x, j as f64 * lambda - p.y);
-                if dx * dx + dy * dy <= reach * reach + eps {
-                    let e = columns.entry((i, j)).or_insert((p.z, p.z));
-                    e.0 = e.0.min(p.z);
-                    e.1 = e.1.max(p.z);
-                }
-            }
-            if columns.len() > MAX_CANDIDATES {
-                return Err(too_many(lambda));
-            }
-        }
-    }
-    let mut candidates: Vec<Vector3<f64>> = Vec::new();
-    for (&(i, j), &(zlo, zhi)) in &columns {
-        let shift = if (i + j).rem_euclid(2) == 1 { 0.5 } else { 0.0 };
-        let k0 = ((zlo - band - eps) / lambda - shift).ceil() as i64;
-        let k1 = ((zhi + band + eps) / lambda - shift).floor() as i64;
-        for k in k0..=k1 {
-            candidates.push(Vector3::new(i as f64, j as f64, k as f64 + shift) * lambda);
-        }
-        if candidates.len() > MAX_CANDIDATES {
-            return Err(too_many(lambda));
-        }
-    }
-
-    let radius = (params.cutoff * h).max((reach * reach + band * band).sqrt()) + eps;
+    let support = Support::new(samples, lambda, reach, band)?;
+    let candidates = support.candidates()?;
     let kept: Vec<Option<(Vector3<f64>, Estimate)>> = candidates
         .par_iter()
         .map(|x| {
-            let idx = regression.near(x, radius);
-            let covered = idx.iter().any(|&i| {
-                let d = samples[i].position - x;
-                d.xy().norm_squared() <= reach * reach + eps && d.z.abs() <= band + eps
-            });
-            if !covered {
+            if !support.covers(x) {
                 return None;
             }
-            regression.estimate_from(x, &idx).map(|e| (*x, e))
+            regression
+                .estimate_from(x, &regression.near(x, params.cutoff * h + eps))
+                .map(|e| (*x, e))
         })
         .collect();
     let mut map = MagneticMap {
