@@ -337,7 +337,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         pct(&qe, 0.9),
         rms(&qe),
         pct(&qs, 0.5),
-        100.0 * qs.iter().filter(|&&s| s < params.max_std()).count() as f64 / qs.len().max(1) as f64
+        100.0 * qs.iter().filter(|&&s| s < params.max_std()).count() as f64
+            / qs.len().max(1) as f64
     );
     let kept: Vec<&Node> = rows.iter().filter(|r| r.std < params.max_std()).collect();
     let ke: Vec<f64> = kept.iter().map(|r| r.err).collect();

@@ -110,8 +110,14 @@ fn main() -> Res<()> {
         .collect();
     let gp_pred = |i: usize| gp.predict(&query[i].position);
     let paper_pred = |i: usize| paper.predict(&query[i].position);
-    let kernel_pred = |i: usize| kernel.estimate(&query[i].position).map(|e| (e.field, e.std));
-    println!("| points | n | GP fitted RMSE | GP fitted z RMS | GP paper RMSE | GP paper z RMS | kernel RMSE |");
+    let kernel_pred = |i: usize| {
+        kernel
+            .estimate(&query[i].position)
+            .map(|e| (e.field, e.std))
+    };
+    println!(
+        "| points | n | GP fitted RMSE | GP fitted z RMS | GP paper RMSE | GP paper z RMS | kernel RMSE |"
+    );
     println!("| --- | --- | --- | --- | --- | --- | --- |");
     for (name, set) in [("kernel support", &common), ("GP support", &own)] {
         let (a, za, n) = score(&query, set, &gp_pred, h.sigma2_noise);

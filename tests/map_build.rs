@@ -473,7 +473,12 @@ fn fit_recovers_the_noise_and_ends_above_its_starts() {
         "{report:?}"
     );
     // Every run ends at least as high as the best start.
-    assert!(report.runs.iter().all(|r| r.2 >= report.initial_log_likelihood - 1e-6));
+    assert!(
+        report
+            .runs
+            .iter()
+            .all(|r| r.2 >= report.initial_log_likelihood - 1e-6)
+    );
     let noise = report.hyper.sigma2_noise;
     assert!(
         (0.35..0.75).contains(&noise),
@@ -547,7 +552,11 @@ fn planar_walk(
     for lane in 0..=lanes {
         let y = lane as f64 * gap;
         for i in 0..=(size / 0.05).round() as usize {
-            let x = if lane % 2 == 0 { i as f64 * 0.05 } else { size - i as f64 * 0.05 };
+            let x = if lane % 2 == 0 {
+                i as f64 * 0.05
+            } else {
+                size - i as f64 * 0.05
+            };
             let position = Vector3::new(x, y, z);
             let e = Vector3::from_fn(|_, _| rng.sample(normal));
             out.push(PlacedSample {
@@ -598,12 +607,21 @@ fn a_planar_survey_maps_a_band_around_its_height() {
     // Both layers of the BCO lattice at the survey height: z = 0.3 (even
     // columns) and 0.25, 0.35 (odd columns).
     for layer in [1.2, 1.25, 1.3] {
-        assert!(map.positions.iter().any(|p| (p.z - layer).abs() < 1e-9), "no node at {layer}");
+        assert!(
+            map.positions.iter().any(|p| (p.z - layer).abs() < 1e-9),
+            "no node at {layer}"
+        );
     }
     println!("{} nodes, field RMS error {rms:.3} µT", map.len());
     assert!(rms < 1.0, "field RMS error {rms:.3} µT on the band");
     // The metadata says what was kept.
-    let note = |k: &str| map.meta.notes.iter().find(|(key, _)| key == k).map(|(_, v)| v.clone());
+    let note = |k: &str| {
+        map.meta
+            .notes
+            .iter()
+            .find(|(key, _)| key == k)
+            .map(|(_, v)| v.clone())
+    };
     assert_eq!(note("height_band").as_deref(), Some("0.05"));
     assert_eq!(note("max_distance").as_deref(), Some("0.65"));
     assert_eq!(map.meta.lambda, Some(lambda));
@@ -636,7 +654,10 @@ fn the_basis_follows_the_length_scale() {
     assert!(short > 5 * long, "{short} vs {long}");
     for (got, l) in [(long, 0.8), (short, 0.4)] {
         let e = estimate(l);
-        assert!((got as f64) > 0.5 * e && (got as f64) < 1.5 * e, "l {l}: {got} vs ≈{e:.0}");
+        assert!(
+            (got as f64) > 0.5 * e && (got as f64) < 1.5 * e,
+            "l {l}: {got} vs ≈{e:.0}"
+        );
         let b = Basis::new(domain, got).unwrap();
         assert!(*b.frequencies().last().unwrap() <= 3.5 / l + 1e-9);
     }
@@ -679,8 +700,16 @@ fn fit_recovers_the_hyperparameters_of_a_prior_draw() {
     let h = report.hyper;
     println!("{report:?}");
     assert!(!report.l2_at_bound(), "{report:?}");
-    assert!((h.length_scale() - 0.5).abs() < 0.1, "l {} for 0.5", h.length_scale());
-    assert!((h.sigma2_noise.sqrt() - 0.5).abs() < 0.08, "noise {}", h.sigma2_noise.sqrt());
+    assert!(
+        (h.length_scale() - 0.5).abs() < 0.1,
+        "l {} for 0.5",
+        h.length_scale()
+    );
+    assert!(
+        (h.sigma2_noise.sqrt() - 0.5).abs() < 0.08,
+        "noise {}",
+        h.sigma2_noise.sqrt()
+    );
     let xi = (h.sigma2_se / h.l2).sqrt();
     assert!((2.5..10.0).contains(&xi), "field variation {xi} for 5");
     assert!(report.log_likelihood >= report.initial_log_likelihood);
@@ -799,7 +828,10 @@ fn cli_fits_by_default_and_writes_the_fit_into_the_metadata() {
             .unwrap_or_default()
     };
     let (fitted, stderr) = build("fitted.csv", &[]);
-    assert!(stderr.contains("fit (") && stderr.contains("l2"), "{stderr}");
+    assert!(
+        stderr.contains("fit (") && stderr.contains("l2"),
+        "{stderr}"
+    );
     assert_eq!(note(&fitted, "fit"), "lbfgs");
     assert_eq!(fitted.meta.lambda, Some(0.25));
     let l2: f64 = note(&fitted, "l2").parse().unwrap();

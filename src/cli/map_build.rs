@@ -50,7 +50,7 @@ pub struct BuildArgs {
     pub lambda: f64,
     /// Keep only nodes whose posterior std (RMS over the 3 components, µT)
     /// is below this: where the mapping walk gave information. `inf` keeps
-    /// every predicted node [default: 0.6 × the prior std of the field's
+    /// every predicted node [default: the prior std of the field's
     /// variation, σ_SE / l].
     #[arg(long)]
     pub max_std: Option<f64>,

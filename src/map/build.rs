@@ -15,8 +15,12 @@
 //!   used, with a weight falling smoothly from 1 to 0 over the last
 //!   `overlap` across the core's faces. So wherever a tile's prediction
 //!   counts, the tile has seen data at least `overlap / 2` further out;
-//! - a *GP domain*, the data box grown by `margin` (default 1.5 l): the
-//!   Dirichlet box of its basis. The basis forces the potential to zero on
+//! - a *GP domain* ([`tile_domain`]): the box of the tile's samples grown
+//!   by the survey's support (within the blend box) and of the nodes it
+//!   predicts, grown by `margin` (default 1.5 l): the Dirichlet box of its
+//!   basis, whose size follows l ([`BuildParams::basis_for`]). A survey at
+//!   one height gets a thin box. (Before issue R2 the box was the whole data
+//!   box grown by the margin; the discussion below is of that margin.) The basis forces the potential to zero on
 //!   its faces; by the method of images that distorts the prior covariance
 //!   at distance d from a face by about `exp(−2d²/l²)`: 1 % at the data
 //!   box's edge (d = 1.5 l), 10⁻³ at the blend box's edge (d = 1.9 l with
@@ -26,7 +30,9 @@
 //!   (measured against the exact GP in `docs/map_build_results.md`).
 //!
 //! Only tiles whose data box holds samples are solved; each is independent,
-//! so they run in parallel (rayon).
+//! so they run in parallel (rayon). Only the lattice nodes the survey covers
+//! ([`super::kernel::Support`]: within `max_distance` horizontally and
+//! `height_band` vertically of a sample) are predicted and written.
 //!
 //! # Blending
 //! The weight of a tile is a product over the axes of
@@ -134,10 +140,14 @@ const MAX_NODES_PER_TILE: f64 = 1e7;
 
 /// Default of [`BuildParams::max_std`] as a fraction of the prior std of the
 /// field's variation, `σ_SE / l` per component: nodes are kept where the
-/// survey removed at least 1 − 0.6² = 64 % of the prior variance. Chosen
-/// from the leave-one-pass-out calibration of `docs/map_build_results.md`
-/// (section "Calibration"), where a single walked pass keeps its walked band.
-pub const DEFAULT_STD_FRACTION: f64 = 0.6;
+/// survey removed some of the prior variance. On the real walks the
+/// posterior std is optimistic (held-out z-scores of RMS 1.2–1.4,
+/// `docs/map_build_results.md`, "Real surveys"), so a tighter threshold
+/// drops nodes of a single walked pass that are as good as the rest (the
+/// library: 0.6 kept 488 of the walked band's 845 nodes and halved the
+/// recall); the survey support ([`BuildParams::max_distance`],
+/// [`BuildParams::height_band`]) is what keeps nodes near the data.
+pub const DEFAULT_STD_FRACTION: f64 = 1.0;
 
 impl BuildParams {
     /// The Dirichlet margin in use (m).
@@ -158,9 +168,8 @@ impl BuildParams {
 
     /// The std threshold in use (µT).
     pub fn max_std(&self) -> f64 {
-        self.max_std.unwrap_or_else(|| {
-            DEFAULT_STD_FRACTION * (self.hyper.sigma2_se / self.hyper.l2).sqrt()
-        })
+        self.max_std
+            .unwrap_or_else(|| DEFAULT_STD_FRACTION * (self.hyper.sigma2_se / self.hyper.l2).sqrt())
     }
 
     /// The basis size for a tile on `domain`: the given one, or the number

@@ -95,7 +95,7 @@ impl Default for FitOptions {
     fn default() -> Self {
         Self {
             max_samples: 6_000,
-            max_tiles: 3,
+            max_tiles: 16,
             patch: 1.5,
             shortest_length: 0.25,
             max_basis: 400,
@@ -165,7 +165,8 @@ impl Bounds {
     fn unbounded(&self, theta: &[f64; 3]) -> Vec<f64> {
         (0..3)
             .map(|i| {
-                let t = ((theta[i] - self.lo[i]) / (self.hi[i] - self.lo[i])).clamp(1e-6, 1.0 - 1e-6);
+                let t =
+                    ((theta[i] - self.lo[i]) / (self.hi[i] - self.lo[i])).clamp(1e-6, 1.0 - 1e-6);
                 (t / (1.0 - t)).ln()
             })
             .collect()
@@ -214,7 +215,10 @@ struct Objective<'a> {
 
 impl Objective<'_> {
     fn eval(&self, u: &[f64]) -> std::result::Result<(f64, Vec<f64>), argmin::core::Error> {
-        let mut cache = self.cache.lock().map_err(|_| Error::Internal("fit cache".into()))?;
+        let mut cache = self
+            .cache
+            .lock()
+            .map_err(|_| Error::Internal("fit cache".into()))?;
         if let Some((_, v, g)) = cache.as_ref().filter(|(p, _, _)| p.as_slice() == u) {
             return Ok((*v, g.clone()));
         }
@@ -368,9 +372,12 @@ pub fn fit_hyper(
             .configure(|state| state.param(u0.clone()).max_iters(options.max_iterations))
             .run();
         // A run that fails (a line search that finds no descent) keeps its start.
-        let end = result
-            .ok()
-            .and_then(|r| Some((r.state().get_best_param()?.clone(), r.state().get_best_cost())));
+        let end = result.ok().and_then(|r| {
+            Some((
+                r.state().get_best_param()?.clone(),
+                r.state().get_best_cost(),
+            ))
+        });
         let (u, f) = match end {
             Some((u, f)) if f <= f0 => (u, f),
             _ => (u0, f0),

@@ -563,8 +563,8 @@ impl Gram {
         let s2 = hyper.sigma2_noise;
         let fit = w.rhs.dot(&w.weights);
         let quad = (self.yty - fit) / s2;
-        let value =
-            -0.5 * ((n - m as f64) * s2.ln() + w.chol.ln_determinant() + quad + n * (2.0 * PI).ln());
+        let value = -0.5
+            * ((n - m as f64) * s2.ln() + w.chol.ln_determinant() + quad + n * (2.0 * PI).ln());
         // diag(Ã⁻¹) = squared column norms of L⁻¹ (Ã⁻¹ = L⁻ᵀ L⁻¹).
         let mut inv_l = DMatrix::identity(m, m);
         solve_lower_blocked(w.chol.l_dirty(), &mut inv_l.columns_mut(0, m));

@@ -286,7 +286,8 @@ impl Support {
             .iter()
             .any(|n| {
                 let d = self.points[n.item as usize] - x;
-                d.xy().norm_squared() <= self.reach * self.reach + eps && d.z.abs() <= self.band + eps
+                d.xy().norm_squared() <= self.reach * self.reach + eps
+                    && d.z.abs() <= self.band + eps
             })
     }
 
@@ -334,7 +335,6 @@ impl Support {
         }
         Ok(candidates)
     }
-
 }
 
 /// The result of [`build_kernel_map`].
