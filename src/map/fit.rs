@@ -201,6 +201,9 @@ fn value_and_gradient(grams: &[Gram], hyper: &Hyper) -> Result<(f64, [f64; 3])> 
     Ok((v, g))
 }
 
+/// One evaluation of the objective: the point u, the value, the gradient.
+type Evaluation = (Vec<f64>, f64, Vec<f64>);
+
 /// The negative mean log likelihood per observation as a function of u,
 /// for argmin. Values and gradients come together; the last one is cached
 /// because the line search asks for both at the same point.
@@ -209,7 +212,7 @@ struct Objective<'a> {
     start: Hyper,
     bounds: Bounds,
     scale: f64,
-    cache: Mutex<Option<(Vec<f64>, f64, Vec<f64>)>>,
+    cache: Mutex<Option<Evaluation>>,
     evaluations: &'a AtomicUsize,
 }
 

@@ -571,9 +571,9 @@ impl Gram {
         let diag: Vec<f64> = (0..m).map(|j| inv_l.column(j).norm_squared()).collect();
         let (mut g_lin, mut g_se, mut g_l2) = (0.0, 0.0, 0.0);
         let mut trace = 0.0;
-        for j in 0..m {
-            trace += diag[j];
-            let g = 1.0 - s2 * diag[j] - w.weights[j] * w.weights[j];
+        for (j, &d) in diag.iter().enumerate() {
+            trace += d;
+            let g = 1.0 - s2 * d - w.weights[j] * w.weights[j];
             if j < LINEAR_WEIGHTS {
                 g_lin += g;
             } else {
