@@ -197,7 +197,7 @@ fn report_basis_tradeoff() {
     ] {
         for m in [512, 768, 1024] {
             let params = BuildParams {
-                overlap: Vector3::new(ov, ov, 0.5),
+                overlap: Some(Vector3::new(ov, ov, 0.5)),
                 margin: Some(mg),
                 ..BuildParams::default()
             };

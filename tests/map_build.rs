@@ -5,7 +5,7 @@
 //! `docs/map_build_results.md` are printed by `examples/map_build_report.rs`.
 
 use maght::io::{mag_csv, map_csv, tum};
-use maght::map::build::{BuildParams, TiledGp, Tiling, build_map, lattice_nodes};
+use maght::map::build::{BuildParams, MIN_AUTO_BASIS, TiledGp, Tiling, build_map, lattice_nodes};
 use maght::map::fit::{FitOptions, fit_hyper};
 use maght::map::gp::{Basis, Domain, Hyper, LINEAR_WEIGHTS, NormalEquations};
 use maght::map::{MagneticMap, bco_index};
@@ -26,10 +26,21 @@ fn room() -> Survey {
     survey(7, 12.0, 15, 90.0, 50.0, 2f64.sqrt())
 }
 
+/// The default parameters on the paper's tiles (5 × 5 × 2 m cores, 1, 1,
+/// 0.5 m overlaps), which these tests of the tiling are written against;
+/// the default tiles follow l.
+fn paper_tiles() -> BuildParams {
+    BuildParams {
+        core: Some(Vector3::new(5.0, 5.0, 2.0)),
+        overlap: Some(Vector3::new(1.0, 1.0, 0.5)),
+        ..BuildParams::default()
+    }
+}
+
 #[test]
 fn recovers_dipole_field_near_the_walk() {
     let s = room();
-    let gp = TiledGp::fit(&s.samples, &BuildParams::default()).unwrap();
+    let gp = TiledGp::fit(&s.samples, &paper_tiles()).unwrap();
     let points = held_out(&s, 400, 0.2, 1);
     let gp_rmse = rmse(&points, |p| gp.predict(p).unwrap().0, &s);
     let nn_rmse = rmse(&points, |p| nearest(&s.samples, p), &s);
@@ -53,7 +64,7 @@ fn recovers_dipole_field_near_the_walk() {
 fn basis_approximates_se_kernel_inside_the_domain() {
     let hyper = Hyper::default();
     // A tile's domain with the default tiling.
-    let domain = Tiling::new(&BuildParams::default()).domain([0, 0, 0]);
+    let domain = Tiling::new(&paper_tiles()).domain([0, 0, 0]);
     for (m, tol_potential, tol_field) in [(512, 0.03, 0.10), (3000, 0.003, 0.01)] {
         let basis = Basis::new(domain, m).unwrap();
         let prior = basis.prior_variances(&hyper);
@@ -123,7 +134,7 @@ fn reduced_rank_posterior_matches_the_exact_gp() {
     // (b) A default tile's domain with the paper's 512 functions.
     let tile = Domain {
         center: (case.lo + case.hi) / 2.0,
-        half: Tiling::new(&BuildParams::default()).domain([0, 0, 0]).half,
+        half: Tiling::new(&paper_tiles()).domain([0, 0, 0]).half,
     };
     let (mean, std) = versus_exact(&case, &hyper, tile, 512);
     assert!(
@@ -187,7 +198,7 @@ fn tiles_blend_without_seams_and_agree_with_one_domain() {
     let s = survey(11, 10.0, 8, 60.0, 25.0, 2f64.sqrt());
     let tiled_params = BuildParams {
         basis: Some(512),
-        ..BuildParams::default()
+        ..paper_tiles()
     };
     let tiled = TiledGp::fit(&s.samples, &tiled_params).unwrap();
     assert!(tiled.tiles().len() >= 4);
@@ -253,9 +264,9 @@ fn tiles_blend_without_seams_and_agree_with_one_domain() {
     // are valid (near the walk).
     let volume = |t: &Tiling| t.domain([0, 0, 0]).half.product();
     let mut single_params = BuildParams {
-        core: Vector3::new(10.0, 10.0, 2.0),
-        overlap: Vector3::zeros(),
-        ..BuildParams::default()
+        core: Some(Vector3::new(10.0, 10.0, 2.0)),
+        overlap: Some(Vector3::zeros()),
+        ..paper_tiles()
     };
     let ratio = volume(&Tiling::new(&single_params)) / volume(&tiling);
     single_params.basis = Some((512.0 * ratio).round() as usize);
@@ -297,7 +308,7 @@ fn room_map(s: &Survey, max_std: Option<f64>, everywhere: bool) -> MagneticMap {
         max_std,
         max_distance: reach,
         height_band: reach,
-        ..BuildParams::default()
+        ..paper_tiles()
     };
     build_map(&s.samples, &params, &()).unwrap().map
 }
@@ -307,7 +318,7 @@ fn lattice_is_bco_aligned_to_the_origin_with_std_column() {
     let s = room();
     let lambda = 0.5;
     let map = room_map(&s, None, false);
-    let max_std = BuildParams::default().max_std();
+    let max_std = paper_tiles().max_std();
     let std = map.std.as_ref().expect("std column");
     assert_eq!(std.len(), map.len());
     assert!(map.len() > 80, "{} nodes", map.len());
@@ -467,7 +478,7 @@ fn max_std_drops_nodes_far_from_data() {
 fn fit_recovers_the_noise_and_ends_above_its_starts() {
     // Noise of σ² = 0.5 µT², started from the paper's σ² = 2.
     let s = survey(5, 10.0, 10, 60.0, 25.0, 0.5f64.sqrt());
-    let report = fit_hyper(&s.samples, &BuildParams::default(), &FitOptions::default()).unwrap();
+    let report = fit_hyper(&s.samples, &paper_tiles(), &FitOptions::default()).unwrap();
     assert!(
         report.log_likelihood >= report.initial_log_likelihood,
         "{report:?}"
@@ -582,7 +593,7 @@ fn a_planar_survey_maps_a_band_around_its_height() {
     let params = BuildParams {
         lambda,
         max_std: Some(f64::INFINITY),
-        ..BuildParams::default()
+        ..paper_tiles()
     };
     let built = build_map(&samples, &params, &()).unwrap();
     let map = &built.map;
@@ -644,15 +655,17 @@ fn the_basis_follows_the_length_scale() {
                 l2: l * l,
                 ..Hyper::default()
             },
-            ..BuildParams::default()
+            ..paper_tiles()
         }
         .basis_for(&domain)
     };
-    let (long, short) = (at(0.8), at(0.4));
-    // Modes below 3.5 / l: about (3.5 / l)³ · 8 L₁L₂L₃ / (6π²).
+    let (long, mid, short) = (at(0.8), at(0.5), at(0.4));
+    // Modes below 3.5 / l: about (3.5 / l)³ · 8 L₁L₂L₃ / (6π²), and never
+    // fewer than the floor (about 150 modes at l = 0.8 m here).
     let estimate = |l: f64| (3.5f64 / l).powi(3) * 128.0 / (6.0 * std::f64::consts::PI.powi(2));
-    assert!(short > 5 * long, "{short} vs {long}");
-    for (got, l) in [(long, 0.8), (short, 0.4)] {
+    assert_eq!(long, MIN_AUTO_BASIS);
+    assert!(short > 3 * mid / 2, "{short} vs {mid}");
+    for (got, l) in [(mid, 0.5), (short, 0.4)] {
         let e = estimate(l);
         assert!(
             (got as f64) > 0.5 * e && (got as f64) < 1.5 * e,
@@ -664,7 +677,7 @@ fn the_basis_follows_the_length_scale() {
     // A given basis size wins.
     let given = BuildParams {
         basis: Some(300),
-        ..BuildParams::default()
+        ..paper_tiles()
     };
     assert_eq!(given.basis_for(&domain), 300);
 }
@@ -696,7 +709,7 @@ fn fit_recovers_the_hyperparameters_of_a_prior_draw() {
         Vector3::from_fn(|c, _| (0..mw).map(|j| d[c * mw + j] * weights[j]).sum::<f64>())
     };
     let samples = planar_walk(&f, 6.0, 0.4, 0.3, 0.5, 2);
-    let report = fit_hyper(&samples, &BuildParams::default(), &FitOptions::default()).unwrap();
+    let report = fit_hyper(&samples, &paper_tiles(), &FitOptions::default()).unwrap();
     let h = report.hyper;
     println!("{report:?}");
     assert!(!report.l2_at_bound(), "{report:?}");

@@ -55,7 +55,7 @@ pub struct BuildArgs {
     #[arg(long)]
     pub max_std: Option<f64>,
     /// Predict only nodes within this horizontal distance of a survey sample
-    /// (m) [default: the larger of 1.5 λ and l / 2].
+    /// (m) [default: the larger of 1.5 λ and 3 l].
     #[arg(long)]
     pub max_distance: Option<f64>,
     /// ... and within this vertical distance of that sample (m): a survey at
@@ -97,15 +97,17 @@ pub struct GpArgs {
     #[arg(long)]
     pub l2: Option<f64>,
     /// Basis functions per domain (tile) [default: enough for the length
-    /// scale, frequencies up to 3.5 / l, at most 2000].
+    /// scale, frequencies up to 3.5 / l, at least 500 and at most 2000].
     #[arg(long)]
     pub basis: Option<usize>,
-    /// Core size of a domain (tile) as x,y,z (m); tiles are aligned to the origin of w.
-    #[arg(long, value_parser = parse_triple, default_value = "5,5,2")]
-    pub domain: Vector3<f64>,
-    /// Data reach of a tile beyond its core as x,y,z (m); tiles blend over this width.
-    #[arg(long, value_parser = parse_triple, default_value = "1,1,0.5")]
-    pub overlap: Vector3<f64>,
+    /// Core size of a domain (tile) as x,y,z (m); tiles are aligned to the
+    /// origin of w [default: 2 l on each axis; paper 5,5,2].
+    #[arg(long, value_parser = parse_triple)]
+    pub domain: Option<Vector3<f64>>,
+    /// Data reach of a tile beyond its core as x,y,z (m); tiles blend over
+    /// this width [default: 0.8 l on each axis].
+    #[arg(long, value_parser = parse_triple)]
+    pub overlap: Option<Vector3<f64>>,
     /// Margin from a tile's data to its Dirichlet boundary (m) [default: 1.5 l].
     #[arg(long)]
     pub margin: Option<f64>,
@@ -283,7 +285,7 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
              held there (a smaller --domain would resolve it)",
             params.hyper.length_scale(),
             maght::map::build::MAX_AUTO_BASIS,
-            params.core.as_slice()
+            params.core().as_slice()
         ));
     }
     let build_s = t_build.elapsed().as_secs_f64();

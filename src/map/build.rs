@@ -4,12 +4,14 @@
 //! # Tiles
 //! One reduced-rank GP covers one box; a building is larger than any box a
 //! few hundred basis functions can resolve, so the mapped volume is tiled.
-//! Space is cut into a fixed grid of *cores* (default 5 × 5 × 2 m, the
-//! paper's domain size), aligned to the origin of `w` so that two runs over
-//! the same building cut it the same way. Tile `(i, j, k)` has the core
+//! Space is cut into a fixed grid of *cores* (default 2 l on each axis,
+//! [`CORE_TIMES_L`]: the paper's 5 × 5 × 2 m domain at its l = 1.3 m held
+//! too few correlation lengths per basis for a fitted, shorter l), aligned
+//! to the origin of `w` so that two runs over the same building cut it the
+//! same way. Tile `(i, j, k)` has the core
 //! `[i, i+1]·s_x × [j, j+1]·s_y × [k, k+1]·s_z` and:
 //!
-//! - a *data box*, the core grown by `overlap` (default 1, 1, 0.5 m) on each
+//! - a *data box*, the core grown by `overlap` (default 0.8 l) on each
 //!   side: the tile is fitted to every sample in it;
 //! - a *blend box*, the core grown by `overlap / 2`: where its prediction is
 //!   used, with a weight falling smoothly from 1 to 0 over the last
@@ -78,18 +80,21 @@ pub struct BuildParams {
     /// Basis functions per tile; `None`: enough for the length scale
     /// ([`BuildParams::basis_for`]). Paper: 512.
     pub basis: Option<usize>,
-    /// Size of a tile's core (m). Paper's domain: 5 × 5 × 2.
-    pub core: Vector3<f64>,
+    /// Size of a tile's core (m); `None`: [`CORE_TIMES_L`] length scales on
+    /// each axis ([`BuildParams::core`]). Paper's domain: 5 × 5 × 2.
+    pub core: Option<Vector3<f64>>,
     /// How far beyond its core a tile takes data (m); the blending region is
-    /// `overlap` wide, centred on the core faces. Default 1, 1, 0.5.
-    pub overlap: Vector3<f64>,
+    /// `overlap` wide, centred on the core faces. `None`: [`OVERLAP_TIMES_L`]
+    /// length scales ([`BuildParams::overlap`]).
+    pub overlap: Option<Vector3<f64>>,
     /// Margin between a tile's data (and the nodes it predicts) and its
     /// Dirichlet box (m); `None`: 1.5 times the SE length scale.
     pub margin: Option<f64>,
     /// BCO lattice step λ (m). Paper: 0.5.
     pub lambda: f64,
     /// Largest horizontal distance from a node to a survey sample (m);
-    /// `None`: the larger of 1.5 λ and l / 2 ([`BuildParams::max_distance`]).
+    /// `None`: the larger of 1.5 λ and [`REACH_TIMES_L`] l
+    /// ([`BuildParams::max_distance`]).
     pub max_distance: Option<f64>,
     /// Largest vertical distance from a node to that sample (m); `None`: λ/2
     /// ([`BuildParams::height_band`]).
@@ -105,8 +110,8 @@ impl Default for BuildParams {
         Self {
             hyper: Hyper::default(),
             basis: None,
-            core: Vector3::new(5.0, 5.0, 2.0),
-            overlap: Vector3::new(1.0, 1.0, 0.5),
+            core: None,
+            overlap: None,
             margin: None,
             lambda: 0.5,
             max_distance: None,
@@ -125,8 +130,27 @@ pub const MAX_BASIS: usize = 8192;
 /// large tile is held at this many functions (and the build says so).
 pub const MAX_AUTO_BASIS: usize = 2000;
 
-/// Fewest basis functions [`BuildParams::basis_for`] chooses.
-const MIN_AUTO_BASIS: usize = 64;
+/// Fewest basis functions [`BuildParams::basis_for`] chooses. The count
+/// of frequencies below `3.5 / l` on a tile sized from l is about 200; the
+/// maps are better with more (the simulated atrium at the paper's l: 64–132
+/// functions per tile recall 0.26, 256 recall 0.46; EXPERIMENTS.md 5.3).
+pub const MIN_AUTO_BASIS: usize = 500;
+
+/// Default tile core in length scales: a tile then holds the same number
+/// of correlation lengths whatever l, so a fixed basis resolves it. The
+/// fitted l of the simulated lab (0.25 m) on the paper's 5 × 5 × 2 m tiles
+/// asked for far more functions than a tile can hold (recall 0.13); on
+/// 2 l tiles with 500 functions, 1.00 (EXPERIMENTS.md 5.3).
+pub const CORE_TIMES_L: f64 = 2.0;
+
+/// Default overlap in length scales (see [`CORE_TIMES_L`]).
+pub const OVERLAP_TIMES_L: f64 = 0.8;
+
+/// Default horizontal reach of the survey in length scales: the GP's
+/// prediction holds about that far from the data (the simulated atrium,
+/// whose query walks stray from the survey's path: recall 0.62 with l / 2,
+/// 0.76 with 2 l, 0.85 with 3 l; EXPERIMENTS.md 5.3).
+pub const REACH_TIMES_L: f64 = 3.0;
 
 /// The highest frequency the basis must hold, in units of 1 / l: the field
 /// (the potential's gradient) has the spectrum `ω⁴ exp(−ω² l² / 2)` per
@@ -150,6 +174,18 @@ const MAX_NODES_PER_TILE: f64 = 1e7;
 pub const DEFAULT_STD_FRACTION: f64 = 1.0;
 
 impl BuildParams {
+    /// The tile core in use (m).
+    pub fn core(&self) -> Vector3<f64> {
+        self.core
+            .unwrap_or_else(|| Vector3::repeat(CORE_TIMES_L * self.hyper.length_scale()))
+    }
+
+    /// The tile overlap in use (m).
+    pub fn overlap(&self) -> Vector3<f64> {
+        self.overlap
+            .unwrap_or_else(|| Vector3::repeat(OVERLAP_TIMES_L * self.hyper.length_scale()))
+    }
+
     /// The Dirichlet margin in use (m).
     pub fn margin(&self) -> f64 {
         self.margin.unwrap_or(1.5 * self.hyper.length_scale())
@@ -158,7 +194,7 @@ impl BuildParams {
     /// The horizontal reach of the survey in use (m).
     pub fn max_distance(&self) -> f64 {
         self.max_distance
-            .unwrap_or((1.5 * self.lambda).max(0.5 * self.hyper.length_scale()))
+            .unwrap_or((1.5 * self.lambda).max(REACH_TIMES_L * self.hyper.length_scale()))
     }
 
     /// The vertical band around the surveyed heights in use (m).
@@ -174,7 +210,7 @@ impl BuildParams {
 
     /// The basis size for a tile on `domain`: the given one, or the number
     /// of eigenfunctions with `ω ≤ 3.5 / l` ([`OMEGA_TIMES_L`]), at least
-    /// 64 and at most [`MAX_AUTO_BASIS`].
+    /// [`MIN_AUTO_BASIS`] and at most [`MAX_AUTO_BASIS`].
     pub fn basis_for(&self, domain: &Domain) -> usize {
         self.basis.unwrap_or_else(|| {
             let omega = OMEGA_TIMES_L / self.hyper.length_scale();
@@ -192,11 +228,11 @@ impl BuildParams {
             ));
         }
         for d in 0..3 {
-            let (c, o) = (self.core[d], self.overlap[d]);
+            let (c, o) = (self.core()[d], self.overlap()[d]);
             if !(c.is_finite() && c > 0.0) {
                 return Err(Error::param(
                     "core",
-                    format!("sizes must be positive, got {:?}", self.core.as_slice()),
+                    format!("sizes must be positive, got {:?}", self.core().as_slice()),
                 ));
             }
             // Beyond the core size a tile's own ramps would overlap and the
@@ -206,8 +242,8 @@ impl BuildParams {
                     "overlap",
                     format!(
                         "must be between 0 and the domain size on each axis, got {:?} for domain {:?}",
-                        self.overlap.as_slice(),
-                        self.core.as_slice()
+                        self.overlap().as_slice(),
+                        self.core().as_slice()
                     ),
                 ));
             }
@@ -216,7 +252,7 @@ impl BuildParams {
         positive("lambda", self.lambda)?;
         // Each tile predicts the nodes of its blend box; refuse a step that
         // would ask for an absurd number of them rather than run out of memory.
-        let blend = self.core + self.overlap;
+        let blend = self.core() + self.overlap();
         let per_tile = blend.product() / self.lambda.powi(3);
         if per_tile > MAX_NODES_PER_TILE {
             return Err(Error::param(
@@ -225,7 +261,7 @@ impl BuildParams {
                     "{} is too fine for the domain {:?}: about {per_tile:.0} lattice nodes per tile \
                      (at most {MAX_NODES_PER_TILE:.0})",
                     self.lambda,
-                    self.core.as_slice()
+                    self.core().as_slice()
                 ),
             ));
         }
@@ -263,8 +299,8 @@ impl Tiling {
     /// The tiling of `params`.
     pub fn new(params: &BuildParams) -> Self {
         Self {
-            core: params.core,
-            overlap: params.overlap,
+            core: params.core(),
+            overlap: params.overlap(),
             margin: params.margin(),
         }
     }
@@ -533,7 +569,7 @@ pub fn build_map(
                 "{} is too fine for the domain {:?}: {n} lattice nodes in one tile \
                  (at most {MAX_NODES_PER_TILE:.0})",
                 params.lambda,
-                params.core.as_slice()
+                params.core().as_slice()
             ),
         ));
     }

@@ -260,7 +260,7 @@ fn patch_grams(
     options: &FitOptions,
 ) -> Result<Vec<Gram>> {
     let tiling = Tiling {
-        core: Vector3::new(options.patch, options.patch, params.core.z),
+        core: Vector3::new(options.patch, options.patch, params.core().z),
         overlap: Vector3::zeros(),
         margin: FIT_MARGIN,
     };
