@@ -119,7 +119,7 @@ fn report_accuracy() {
     for hyper in [BuildParams::default().hyper, fit.hyper] {
         println!("nodes with {hyper:?}");
         let params = BuildParams {
-            max_std: f64::INFINITY,
+            max_std: Some(f64::INFINITY),
             hyper,
             ..BuildParams::default()
         };
@@ -197,7 +197,7 @@ fn report_basis_tradeoff() {
     ] {
         for m in [512, 768, 1024] {
             let params = BuildParams {
-                overlap: Vector3::new(ov, ov, 0.5),
+                overlap: Some(Vector3::new(ov, ov, 0.5)),
                 margin: Some(mg),
                 ..BuildParams::default()
             };
