@@ -590,9 +590,22 @@ fn a_planar_survey_maps_a_band_around_its_height() {
     let z = 1.25;
     let samples = planar_walk(&f, 6.0, 0.5, z, 1.0, 1);
     let lambda = 0.1;
+    // The default reach is the larger of 1.5 λ and 3 l (3.9 m at the
+    // paper's l = 1.3 m); here a reach of 0.65 m, so that every node kept
+    // can be checked against the fixture's field.
+    let default_reach = BuildParams {
+        lambda,
+        ..paper_tiles()
+    }
+    .max_distance();
+    assert!(
+        (default_reach - 3.0 * 1.69f64.sqrt()).abs() < 1e-12,
+        "{default_reach}"
+    );
     let params = BuildParams {
         lambda,
         max_std: Some(f64::INFINITY),
+        max_distance: Some(0.65),
         ..paper_tiles()
     };
     let built = build_map(&samples, &params, &()).unwrap();
