@@ -21,10 +21,11 @@
 //! rotation into `w`, `F` the map's field). Windows localized wrongly give
 //! arbitrary values: the **median** over windows, per axis of the body frame
 //! (so that the result does not depend on how the magnetometer is mounted),
-//! takes them out as long as most windows inside the map are right. `δ` is subtracted and the
-//! whole repeated (the poses get better with the field) until `δ` changes by
-//! less than `tolerance`. Too few usable windows (a walk outside the map, a
-//! map that does not match): nothing is changed, and the outcome says so.
+//! takes them out as long as most windows inside the map are right. `δ` is
+//! subtracted and the whole repeated (the poses get better with the field)
+//! until `δ` changes by less than `tolerance`. Too few usable windows (a walk
+//! outside the map, a map that does not match): nothing is changed, and the
+//! outcome says so.
 //!
 //! σ is the median's (1.25 · 1.4826 · MAD / √n), with `n` the number of
 //! independent windows (the windows overlap: `n = used · spacing / length`,
@@ -235,12 +236,13 @@ pub fn refine_offset(
             step_body[axis] = m;
             sigma_body[axis] = 1.2533 * 1.4826 * median(&mut dev) / n_eff.sqrt();
         }
-        let step = body_from_mag.inverse() * step_body;
+        let mag_from_body = body_from_mag.inverse();
+        let step = mag_from_body * step_body;
         // σ per magnetometer axis, the body axes' errors taken independent.
-        let mag_from_body = body_from_mag.inverse().to_rotation_matrix().into_inner();
+        let r = mag_from_body.to_rotation_matrix().into_inner();
         let sigma = Vector3::from_fn(|i, _| {
             (0..3)
-                .map(|j| (mag_from_body[(i, j)] * sigma_body[j]).powi(2))
+                .map(|j| (r[(i, j)] * sigma_body[j]).powi(2))
                 .sum::<f64>()
                 .sqrt()
         });

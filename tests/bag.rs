@@ -242,6 +242,18 @@ fn write_bag_with(path: &Path, options: mcap::WriteOptions, topics: &[Topic]) {
     writer.finish().unwrap();
 }
 
+/// A rosbag2 folder's `metadata.yaml` naming its MCAP files in order.
+fn write_metadata(folder: &Path, files: &[&str]) {
+    let mut text = String::from(
+        "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n  \
+         relative_file_paths:\n",
+    );
+    for f in files {
+        text.push_str(&format!("  - {f}\n"));
+    }
+    std::fs::write(folder.join("metadata.yaml"), text).unwrap();
+}
+
 struct Recorded {
     odometry: Trajectory,
     mag: Vec<MagSample>,
@@ -372,12 +384,7 @@ fn a_bag_of_the_files_gives_their_results_byte_for_byte_and_imports_back_to_them
     let folder = dir.path().join("rosbag");
     std::fs::create_dir(&folder).unwrap();
     std::fs::copy(&bag, folder.join("rosbag_0.mcap")).unwrap();
-    std::fs::write(
-        folder.join("metadata.yaml"),
-        "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n  \
-         relative_file_paths:\n  - rosbag_0.mcap\n",
-    )
-    .unwrap();
+    write_metadata(&folder, &["rosbag_0.mcap"]);
     let out = dir.path().join("folder.csv");
     ok(&locate_bag(&files.map, &folder, &out, &[]));
     assert_eq!(read(&out), expected);
@@ -465,15 +472,9 @@ fn bags_laid_out_as_other_recorders_write_them_give_the_files_results() {
             .chunk_size(Some(4096)),
         &part(false),
     );
-    std::fs::write(
-        folder.join("metadata.yaml"),
-        "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n  \
-         relative_file_paths:\n  - split_0.mcap\n  - split_1.mcap\n",
-    )
-    .unwrap();
+    write_metadata(&folder, &["split_0.mcap", "split_1.mcap"]);
     let out = dir.path().join("split.csv");
-    let o = locate_bag(&files.map, &folder, &out, &[]);
-    ok(&o);
+    ok(&locate_bag(&files.map, &folder, &out, &[]));
     assert_eq!(read(&out), expected);
 }
 
