@@ -14,9 +14,13 @@
 //!   crate) and their `ros2msg` schemas.
 //!
 //! The MCAP container (chunks uncompressed, zstd or lz4) is the `mcap`
-//! crate's, streamed from the file, so a bag larger than memory is read
-//! with memory for its magnetometer and odometry messages only.
+//! crate's. A file with a summary is read through its chunk index, chunks
+//! decompressed and decoded on every core (`indexed.rs`); any other is
+//! streamed. Either way a bag larger than memory is read with memory for
+//! its magnetometer and odometry messages only.
 
+mod decode;
+mod indexed;
 pub mod msgs;
 pub mod read;
 pub mod write;

@@ -2,12 +2,15 @@
 //! hold the magnetometer and the odometry, picked by schema name, and the
 //! static transforms between their frames.
 
-use super::msgs::{self, names};
+use super::decode::{FramedMag, FramedPose, Kind, TopicData, kind_of};
+use super::indexed::MAX_RECORD_BYTES;
+use super::msgs::names;
 use crate::error::{Error, Result};
 use crate::recording::MagSample;
 use crate::trajectory::{StampedPose, Trajectory};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use std::collections::BTreeMap;
+use std::collections::btree_map::Entry;
 use std::fmt::Write as _;
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -21,12 +24,6 @@ const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
 
 /// The topic of static transforms.
 pub const TF_STATIC: &str = "/tf_static";
-
-/// The largest MCAP record or (uncompressed) chunk read: 512 MiB.
-const MAX_RECORD_BYTES: usize = 1 << 29;
-
-/// Tesla to microtesla.
-const TESLA_TO_MICROTESLA: f64 = 1e6;
 
 /// Which topics to read, when the bag holds several candidates.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -283,71 +280,17 @@ fn check_magic(path: &Path) -> Result<()> {
     Err(Error::input(path, message))
 }
 
-/// What maght does with a topic's messages.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Kind {
-    Mag,
-    Odometry,
-    PoseStamped,
-    Tf,
-    Other,
-}
+/// The static transforms by child frame: child → (parent, translation,
+/// rotation).
+type StaticLinks = BTreeMap<String, (String, Vector3<f64>, UnitQuaternion<f64>)>;
 
-/// A schema name in its ROS 2 form (`pkg/msg/Type`); ROS 1 style names
-/// (`pkg/Type`) that some converters write are accepted too.
-fn kind_of(schema: &str) -> Kind {
-    let normal = match schema.split('/').collect::<Vec<_>>()[..] {
-        [pkg, ty] => format!("{pkg}/msg/{ty}"),
-        _ => schema.to_string(),
-    };
-    match normal.as_str() {
-        names::MAGNETIC_FIELD => Kind::Mag,
-        names::ODOMETRY => Kind::Odometry,
-        names::POSE_STAMPED => Kind::PoseStamped,
-        names::TF_MESSAGE => Kind::Tf,
-        _ => Kind::Other,
-    }
-}
-
-/// A decoded stamped pose and its frames.
-#[derive(Debug, Clone)]
-struct FramedPose {
-    t: f64,
-    frame: String,
-    child: String,
-    position: Vector3<f64>,
-    rotation: Quaternion<f64>,
-    index: usize,
-}
-
-/// A decoded magnetometer sample and its frame.
-#[derive(Debug, Clone)]
-struct FramedMag {
-    t: f64,
-    frame: String,
-    field: Vector3<f64>,
-    index: usize,
-}
-
-/// Everything read from one topic.
-#[derive(Debug, Default)]
-struct TopicData {
-    schema: Option<String>,
-    encoding: String,
-    messages: usize,
-    kind: Option<Kind>,
-    mag: Vec<FramedMag>,
-    poses: Vec<FramedPose>,
-}
-
-impl TopicData {
-    fn info(&self, topic: &str) -> TopicInfo {
-        TopicInfo {
-            topic: topic.to_string(),
-            schema: self.schema.clone(),
-            encoding: self.encoding.clone(),
-            messages: self.messages,
-        }
+/// What a topic's listing in an error says.
+fn info(topic: &str, data: &TopicData) -> TopicInfo {
+    TopicInfo {
+        topic: topic.to_string(),
+        schema: data.schema.clone(),
+        encoding: data.encoding.clone(),
+        messages: data.messages,
     }
 }
 
@@ -362,7 +305,7 @@ pub fn read_bag(path: &Path, options: &BagOptions) -> Result<BagRecording> {
     for file in &files {
         read_file(file, &mut topics)?;
     }
-    let infos: Vec<TopicInfo> = topics.iter().map(|(t, d)| d.info(t)).collect();
+    let infos: Vec<TopicInfo> = topics.iter().map(|(t, d)| info(t, d)).collect();
     let listing = listing(&infos);
     if topics.is_empty() {
         return Err(Error::input(path, "the bag holds no messages"));
@@ -387,51 +330,23 @@ pub fn read_bag(path: &Path, options: &BagOptions) -> Result<BagRecording> {
         names::MAGNETIC_FIELD,
         &listing,
     )?;
-    let mag = mag_samples(path, &mag_topic, &topics[&mag_topic].mag)?;
-    let mag_frame = topics[&mag_topic]
+    let mag_data = &topics[&mag_topic];
+    let mag_frame = mag_data
         .mag
         .first()
-        .map(|m| m.frame.clone())
+        .map(|m| mag_data.frame(m.frame).to_string())
         .unwrap_or_default();
 
-    // The static transforms, and the odometry.
+    // The static transforms; the magnetometer's samples and the odometry
+    // side by side (each sorts and checks every message), a magnetometer
+    // error first.
     let statics = static_links(&topics);
-    let (odometry, odom_source, body_frame) = match &options.odom_frames {
-        Some((parent, child)) => {
-            if options.odom_topic.is_some() {
-                return Err(Error::input(
-                    path,
-                    "give --odom-topic or --odom-frames, not both",
-                ));
-            }
-            let poses = tf_chain(path, &topics, &statics, parent, child)?;
-            (
-                poses,
-                format!("tf '{parent}' -> '{child}'"),
-                Some(child.clone()),
-            )
-        }
-        None => {
-            let wanted = format!("{} or {}", names::ODOMETRY, names::POSE_STAMPED);
-            let topic = pick(
-                path,
-                &topics,
-                &[Kind::Odometry, Kind::PoseStamped],
-                options.odom_topic.as_deref(),
-                "--odom-topic",
-                &wanted,
-                &listing,
-            )
-            .map_err(|e| with_tf_hint(e, &topics))?;
-            let data = &topics[&topic];
-            let poses = trajectory(path, &topic, &data.poses)?;
-            let body = match data.kind {
-                Some(Kind::Odometry) => data.poses.first().map(|p| p.child.clone()),
-                _ => None,
-            };
-            (poses, format!("'{topic}'"), body)
-        }
-    };
+    let (mag, odometry) = rayon::join(
+        || mag_samples(path, &mag_topic, mag_data),
+        || odometry(path, &topics, &statics, options, &listing),
+    );
+    let mag = mag?;
+    let (odometry, odom_source, body_frame) = odometry?;
     let extrinsic = match &body_frame {
         _ if mag_frame.is_empty() => Extrinsic::Identity,
         Some(body) if *body == mag_frame => Extrinsic::Identity,
@@ -459,9 +374,30 @@ pub fn read_bag(path: &Path, options: &BagOptions) -> Result<BagRecording> {
     })
 }
 
-/// Reads every message of one MCAP file into `topics`, decoding those of
-/// the types maght uses.
+/// Reads every message of one MCAP file into `topics` (after those of the
+/// bag's earlier files), decoding those of the types maght uses: through
+/// the chunk index on every core where the file has one
+/// (`indexed.rs`), else streamed record by record.
 fn read_file(path: &Path, topics: &mut BTreeMap<String, TopicData>) -> Result<()> {
+    let read = match super::indexed::read(path) {
+        Some(read) => read,
+        None => stream_file(path)?,
+    };
+    for (topic, data) in read {
+        // The first file of a topic moves in; later files are appended.
+        match topics.entry(topic) {
+            Entry::Vacant(slot) => {
+                slot.insert(data);
+            }
+            Entry::Occupied(mut slot) => slot.get_mut().append(data),
+        }
+    }
+    Ok(())
+}
+
+/// Reads one MCAP file record by record: any MCAP, indexed or not, and the
+/// reader whose errors `maght` reports.
+fn stream_file(path: &Path) -> Result<BTreeMap<String, TopicData>> {
     let file = super::super::open(path)?;
     // A corrupt record or chunk length is an error, not an allocation of
     // whatever it claims.
@@ -471,22 +407,22 @@ fn read_file(path: &Path, topics: &mut BTreeMap<String, TopicData>) -> Result<()
         std::io::BufReader::with_capacity(1 << 20, file),
         options,
     );
+    let mut topics: BTreeMap<String, TopicData> = BTreeMap::new();
     for message in reader {
         let message =
             message.map_err(|e| Error::input(path, format!("not a readable MCAP file: {e}")))?;
         let channel = &message.channel;
-        let data = topics.entry(channel.topic.clone()).or_default();
+        let data = match topics.get_mut(&channel.topic) {
+            Some(data) => data,
+            None => topics.entry(channel.topic.clone()).or_insert_with(|| {
+                TopicData::new(
+                    channel.schema.as_ref().map(|s| s.name.clone()),
+                    channel.message_encoding.clone(),
+                )
+            }),
+        };
         let index = data.messages;
-        data.messages += 1;
-        let kind = *data.kind.get_or_insert_with(|| {
-            data.schema = channel.schema.as_ref().map(|s| s.name.clone());
-            data.encoding = channel.message_encoding.clone();
-            match &channel.schema {
-                Some(s) if channel.message_encoding == "cdr" => kind_of(&s.name),
-                _ => Kind::Other,
-            }
-        });
-        let bad = |e: String| {
+        data.push(&message.data).map_err(|e| {
             Error::input(
                 path,
                 format!(
@@ -495,65 +431,15 @@ fn read_file(path: &Path, topics: &mut BTreeMap<String, TopicData>) -> Result<()
                     data_schema(&channel.schema)
                 ),
             )
-        };
-        match kind {
-            Kind::Other => {}
-            Kind::Mag => {
-                let m: msgs::MagneticField = msgs::decode(&message.data).map_err(bad)?;
-                let v = m.magnetic_field;
-                data.mag.push(FramedMag {
-                    t: msgs::stamp_seconds(m.header.stamp),
-                    frame: m.header.frame_id,
-                    field: Vector3::new(v.x, v.y, v.z) * TESLA_TO_MICROTESLA,
-                    index,
-                });
-            }
-            Kind::Odometry => {
-                let m: msgs::Odometry = msgs::decode(&message.data).map_err(bad)?;
-                data.poses
-                    .push(framed(m.header, m.child_frame_id, &m.pose, index));
-            }
-            Kind::PoseStamped => {
-                let m: msgs::PoseStamped = msgs::decode(&message.data).map_err(bad)?;
-                data.poses
-                    .push(framed(m.header, String::new(), &m.pose, index));
-            }
-            Kind::Tf => {
-                let m: msgs::TfMessage = msgs::decode(&message.data).map_err(bad)?;
-                for tf in m.transforms {
-                    let tr = tf.transform.translation;
-                    let r = tf.transform.rotation;
-                    data.poses.push(FramedPose {
-                        t: msgs::stamp_seconds(tf.header.stamp),
-                        frame: tf.header.frame_id,
-                        child: tf.child_frame_id,
-                        position: Vector3::new(tr.x, tr.y, tr.z),
-                        rotation: Quaternion::new(r.w, r.x, r.y, r.z),
-                        index,
-                    });
-                }
-            }
-        }
+        })?;
     }
-    Ok(())
+    Ok(topics)
 }
 
 fn data_schema(schema: &Option<std::sync::Arc<mcap::Schema<'_>>>) -> String {
     schema
         .as_ref()
         .map_or_else(|| "no schema".to_string(), |s| s.name.clone())
-}
-
-fn framed(header: msgs::Header, child: String, pose: &msgs::Pose, index: usize) -> FramedPose {
-    let (p, q) = (pose.position, pose.orientation);
-    FramedPose {
-        t: msgs::stamp_seconds(header.stamp),
-        frame: header.frame_id,
-        child,
-        position: Vector3::new(p.x, p.y, p.z),
-        rotation: Quaternion::new(q.w, q.x, q.y, q.z),
-        index,
-    }
 }
 
 /// The bag's topics for an error message.
@@ -652,12 +538,64 @@ fn pick(
     }
 }
 
+/// The odometry as `options` picks it (a topic, or a tf chain): the
+/// trajectory, where it comes from (for the summary line) and the body
+/// frame it names.
+fn odometry(
+    path: &Path,
+    topics: &BTreeMap<String, TopicData>,
+    statics: &StaticLinks,
+    options: &BagOptions,
+    listing: &str,
+) -> Result<(Trajectory, String, Option<String>)> {
+    match &options.odom_frames {
+        Some((parent, child)) => {
+            if options.odom_topic.is_some() {
+                return Err(Error::input(
+                    path,
+                    "give --odom-topic or --odom-frames, not both",
+                ));
+            }
+            let poses = tf_chain(path, topics, statics, parent, child)?;
+            Ok((
+                poses,
+                format!("tf '{parent}' -> '{child}'"),
+                Some(child.clone()),
+            ))
+        }
+        None => {
+            let wanted = format!("{} or {}", names::ODOMETRY, names::POSE_STAMPED);
+            let topic = pick(
+                path,
+                topics,
+                &[Kind::Odometry, Kind::PoseStamped],
+                options.odom_topic.as_deref(),
+                "--odom-topic",
+                &wanted,
+                listing,
+            )
+            .map_err(|e| with_tf_hint(e, topics))?;
+            let data = &topics[&topic];
+            let poses = trajectory(path, &topic, data)?;
+            let body = match data.kind {
+                Some(Kind::Odometry) => data.poses.first().map(|p| data.frame(p.child).to_string()),
+                _ => None,
+            };
+            Ok((poses, format!("'{topic}'"), body))
+        }
+    }
+}
+
 /// Adds the tf chains the bag offers to a "no odometry topic" error.
 fn with_tf_hint(e: Error, topics: &BTreeMap<String, TopicData>) -> Error {
     let mut pairs: Vec<String> = topics
         .iter()
         .filter(|(t, d)| d.kind == Some(Kind::Tf) && t.as_str() != TF_STATIC)
-        .flat_map(|(_, d)| d.poses.iter().map(|p| format!("{},{}", p.frame, p.child)))
+        .flat_map(|(_, d)| {
+            d.poses
+                .iter()
+                .map(|p| format!("{},{}", d.frame(p.frame), d.frame(p.child)))
+        })
         .collect();
     pairs.sort();
     pairs.dedup();
@@ -676,22 +614,25 @@ fn with_tf_hint(e: Error, topics: &BTreeMap<String, TopicData>) -> Error {
 
 /// Magnetometer messages as samples in time order; every error names the
 /// topic and the message.
-fn mag_samples(path: &Path, topic: &str, mag: &[FramedMag]) -> Result<Vec<MagSample>> {
+fn mag_samples(path: &Path, topic: &str, data: &TopicData) -> Result<Vec<MagSample>> {
+    let mag = &data.mag;
     if mag.is_empty() {
         return Err(Error::input(
             path,
             format!("topic '{topic}' holds no messages"),
         ));
     }
-    let frame = &mag[0].frame;
+    let frame = mag[0].frame;
     for m in mag {
-        if m.frame != *frame {
+        if m.frame != frame {
             return Err(Error::input(
                 path,
                 format!(
                     "topic '{topic}', message {}: frame_id '{}' differs from the first \
-                     message's '{frame}'",
-                    m.index, m.frame
+                     message's '{}'",
+                    m.index,
+                    data.frame(m.frame),
+                    data.frame(frame)
                 ),
             ));
         }
@@ -750,7 +691,8 @@ fn check_stamps(
 }
 
 /// Poses of one topic as a trajectory in time order.
-fn trajectory(path: &Path, topic: &str, poses: &[FramedPose]) -> Result<Trajectory> {
+fn trajectory(path: &Path, topic: &str, data: &TopicData) -> Result<Trajectory> {
+    let poses = &data.poses;
     if poses.is_empty() {
         return Err(Error::input(
             path,
@@ -766,7 +708,11 @@ fn trajectory(path: &Path, topic: &str, poses: &[FramedPose]) -> Result<Trajecto
                 format!(
                     "topic '{topic}', message {}: frames '{}' -> '{}' differ from the first \
                      message's '{}' -> '{}'",
-                    p.index, p.frame, p.child, first.frame, first.child
+                    p.index,
+                    data.frame(p.frame),
+                    data.frame(p.child),
+                    data.frame(first.frame),
+                    data.frame(first.child)
                 ),
             ));
         }
@@ -824,17 +770,15 @@ fn unit(q: Quaternion<f64>) -> UnitQuaternion<f64> {
 
 /// The latest static transform of each child frame in `/tf_static`:
 /// child → (parent, translation, rotation).
-fn static_links(
-    topics: &BTreeMap<String, TopicData>,
-) -> BTreeMap<String, (String, Vector3<f64>, UnitQuaternion<f64>)> {
+fn static_links(topics: &BTreeMap<String, TopicData>) -> StaticLinks {
     let mut links = BTreeMap::new();
     if let Some(d) = topics.get(TF_STATIC).filter(|d| d.kind == Some(Kind::Tf)) {
         for p in &d.poses {
             let norm = p.rotation.norm();
             if (0.5..=1.5).contains(&norm) && p.position.iter().all(|v| v.is_finite()) {
                 links.insert(
-                    p.child.clone(),
-                    (p.frame.clone(), p.position, unit(p.rotation)),
+                    d.frame(p.child).to_string(),
+                    (d.frame(p.frame).to_string(), p.position, unit(p.rotation)),
                 );
             }
         }
@@ -843,10 +787,7 @@ fn static_links(
 }
 
 /// The rotation of `frame` in the root of its static tree, and that root.
-fn static_root(
-    links: &BTreeMap<String, (String, Vector3<f64>, UnitQuaternion<f64>)>,
-    frame: &str,
-) -> (String, UnitQuaternion<f64>) {
+fn static_root(links: &StaticLinks, frame: &str) -> (String, UnitQuaternion<f64>) {
     let mut q = UnitQuaternion::identity();
     let mut f = frame.to_string();
     // At most one step per link: a loop in a broken bag ends here too.
@@ -864,11 +805,7 @@ fn static_root(
 
 /// The body-from-magnetometer rotation that `/tf_static` gives, when it
 /// links the two frames.
-fn static_rotation(
-    links: &BTreeMap<String, (String, Vector3<f64>, UnitQuaternion<f64>)>,
-    body: &str,
-    mag: &str,
-) -> Option<UnitQuaternion<f64>> {
+fn static_rotation(links: &StaticLinks, body: &str, mag: &str) -> Option<UnitQuaternion<f64>> {
     let (root_b, r_b) = static_root(links, body);
     let (root_m, r_m) = static_root(links, mag);
     (root_b == root_m).then(|| r_b.inverse() * r_m)
@@ -880,22 +817,21 @@ fn static_rotation(
 fn tf_chain(
     path: &Path,
     topics: &BTreeMap<String, TopicData>,
-    statics: &BTreeMap<String, (String, Vector3<f64>, UnitQuaternion<f64>)>,
+    statics: &StaticLinks,
     parent: &str,
     child: &str,
 ) -> Result<Trajectory> {
     // Dynamic links: child → (parent, poses).
-    let mut dynamic: BTreeMap<String, (String, Vec<FramedPose>)> = BTreeMap::new();
+    let mut dynamic: BTreeMap<&str, (&str, Vec<&FramedPose>)> = BTreeMap::new();
     for (topic, d) in topics {
         if d.kind != Some(Kind::Tf) || topic == TF_STATIC {
             continue;
         }
         for p in &d.poses {
-            let entry = dynamic
-                .entry(p.child.clone())
-                .or_insert_with(|| (p.frame.clone(), Vec::new()));
-            if entry.0 == p.frame {
-                entry.1.push(p.clone());
+            let (up, down) = (d.frame(p.frame), d.frame(p.child));
+            let entry = dynamic.entry(down).or_insert_with(|| (up, Vec::new()));
+            if entry.0 == up {
+                entry.1.push(p);
             }
         }
     }
@@ -921,8 +857,8 @@ fn tf_chain(
                 format!("the tf tree has a loop at '{frame}'"),
             ));
         }
-        if let Some((up, poses)) = dynamic.get(&frame) {
-            let mut sorted: Vec<&FramedPose> = poses.iter().collect();
+        if let Some((up, poses)) = dynamic.get(frame.as_str()) {
+            let mut sorted: Vec<&FramedPose> = poses.clone();
             sorted.sort_by(|a, b| a.t.total_cmp(&b.t));
             // Repeated stamps with the same transform (republished) are
             // kept once; different transforms at one stamp are an error.
@@ -949,7 +885,7 @@ fn tf_chain(
                 out.push(pose);
             }
             chain.push(Link::Dynamic(Trajectory::new(out)));
-            frame = up.clone();
+            frame = up.to_string();
         } else if let Some((up, t, r)) = statics.get(&frame) {
             chain.push(Link::Static(StampedPose {
                 t: 0.0,
@@ -1032,15 +968,6 @@ mod tests {
     }
 
     #[test]
-    fn schema_names_in_both_styles() {
-        assert_eq!(kind_of("sensor_msgs/msg/MagneticField"), Kind::Mag);
-        assert_eq!(kind_of("sensor_msgs/MagneticField"), Kind::Mag);
-        assert_eq!(kind_of("nav_msgs/msg/Odometry"), Kind::Odometry);
-        assert_eq!(kind_of("tf2_msgs/msg/TFMessage"), Kind::Tf);
-        assert_eq!(kind_of("sensor_msgs/msg/Imu"), Kind::Other);
-    }
-
-    #[test]
     fn static_rotations_compose_through_a_common_parent() {
         let z = |a: f64| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a);
         let mut links = BTreeMap::new();
@@ -1055,5 +982,178 @@ mod tests {
         let q = static_rotation(&links, "base", "imu").unwrap();
         assert!((q.angle() - 0.7).abs() < 1e-12);
         assert!(static_rotation(&links, "base", "elsewhere").is_none());
+    }
+
+    /// Writes a bag whose magnetometer moves between two frames, whose
+    /// odometry and tf share the chunks with an IMU topic maght does not
+    /// decode and a JSON topic, and whose `/odom` has two channels.
+    fn write_mixed(path: &Path, options: mcap::WriteOptions, second_odom_schema: &str) {
+        use super::super::msgs::{self, Header, Pose, Vector3 as V3};
+        // The leading fields of the two types (what the readers decode).
+        #[derive(serde::Serialize)]
+        struct MagneticField {
+            header: Header,
+            magnetic_field: V3,
+            magnetic_field_covariance: [f64; 9],
+        }
+        #[derive(serde::Serialize)]
+        struct Odometry {
+            header: Header,
+            child_frame_id: String,
+            pose: Pose,
+        }
+        let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+        let mut writer = options.profile("ros2").create(file).unwrap();
+        let schema = |w: &mut mcap::Writer<_>, name: &str| {
+            let text = msgs::schema_text(name).unwrap_or_else(|| format!("# {name}\n"));
+            w.add_schema(name, "ros2msg", text.as_bytes()).unwrap()
+        };
+        let (mag_s, odom_s, tf_s, imu_s) = (
+            schema(&mut writer, names::MAGNETIC_FIELD),
+            schema(&mut writer, names::ODOMETRY),
+            schema(&mut writer, names::TF_MESSAGE),
+            schema(&mut writer, "sensor_msgs/msg/Imu"),
+        );
+        let odom2_s = schema(&mut writer, second_odom_schema);
+        let none = BTreeMap::new();
+        let mag_c = writer.add_channel(mag_s, "/imu/mag", "cdr", &none).unwrap();
+        let odom_c = writer.add_channel(odom_s, "/odom", "cdr", &none).unwrap();
+        let odom2_c = writer.add_channel(odom2_s, "/odom", "cdr", &none).unwrap();
+        let tf_c = writer.add_channel(tf_s, "/tf", "cdr", &none).unwrap();
+        let imu_c = writer
+            .add_channel(imu_s, "/imu/data", "cdr", &none)
+            .unwrap();
+        let json_c = writer.add_channel(0, "/status", "json", &none).unwrap();
+        let header = |t: f64, frame: &str| Header {
+            stamp: msgs::to_stamp(t).unwrap(),
+            frame_id: frame.to_string(),
+        };
+        let pose = |t: f64| Pose {
+            position: V3 {
+                x: t,
+                y: 0.5 * t,
+                z: 0.1,
+            },
+            orientation: msgs::Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: (0.1 * t).sin(),
+                w: (0.1 * t).cos(),
+            },
+        };
+        let mut sequence = 0;
+        let mut write = |w: &mut mcap::Writer<_>, channel: u16, t: f64, data: &[u8]| {
+            sequence += 1;
+            let ns = (t * 1e9) as u64;
+            let h = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence,
+                log_time: ns,
+                publish_time: ns,
+            };
+            w.write_to_known_channel(&h, data).unwrap();
+        };
+        for i in 0..600 {
+            let t = 1.0 + 0.01 * f64::from(i);
+            let frame = if i < 400 { "imu_link" } else { "mag_link" };
+            let mag = MagneticField {
+                header: header(t, frame),
+                magnetic_field: V3 {
+                    x: 2e-5,
+                    y: -1e-5 * t,
+                    z: 4e-5,
+                },
+                magnetic_field_covariance: [0.0; 9],
+            };
+            write(&mut writer, mag_c, t, &msgs::encode(&mag).unwrap());
+            write(&mut writer, imu_c, t, &[0, 1, 0, 0, 7, 7, 7, 7]);
+            if i % 3 == 0 {
+                let odom = Odometry {
+                    header: header(t, "odom"),
+                    child_frame_id: "base_link".into(),
+                    pose: pose(t),
+                };
+                let channel = if i % 6 == 0 { odom_c } else { odom2_c };
+                write(&mut writer, channel, t, &msgs::encode(&odom).unwrap());
+                let tf = msgs::TfMessage {
+                    transforms: vec![msgs::TransformStamped {
+                        header: header(t, "odom"),
+                        child_frame_id: "base_link".into(),
+                        transform: msgs::Transform {
+                            translation: pose(t).position,
+                            rotation: pose(t).orientation,
+                        },
+                    }],
+                };
+                write(&mut writer, tf_c, t, &msgs::encode(&tf).unwrap());
+            }
+            if i % 50 == 0 {
+                write(&mut writer, json_c, t, b"{}");
+            }
+        }
+        writer.finish().unwrap();
+    }
+
+    #[test]
+    fn the_chunk_index_reader_gives_the_streaming_readers_topics() {
+        let dir = tempfile::tempdir().unwrap();
+        let chunked = |compression| {
+            mcap::WriteOptions::new()
+                .compression(compression)
+                .chunk_size(Some(4096))
+        };
+        for (name, options) in [
+            ("zstd", chunked(Some(mcap::Compression::Zstd))),
+            ("lz4", chunked(Some(mcap::Compression::Lz4))),
+            ("stored", chunked(None)),
+        ] {
+            let path = dir.path().join(format!("{name}.mcap"));
+            write_mixed(&path, options, names::ODOMETRY);
+            let streamed = stream_file(&path).unwrap();
+            let indexed = super::super::indexed::read(&path).expect("read by its index");
+            assert_eq!(indexed, streamed, "{name}");
+            let mag = &indexed["/imu/mag"];
+            assert_eq!((mag.mag.len(), mag.frames.len()), (600, 2), "{name}");
+            assert_eq!(indexed["/odom"].poses.len(), 200, "{name}");
+            assert_eq!(indexed["/imu/data"].messages, 600, "{name}");
+            assert_eq!(indexed["/status"].kind, Some(Kind::Other), "{name}");
+        }
+    }
+
+    #[test]
+    fn files_the_chunk_index_cannot_read_are_streamed() {
+        let dir = tempfile::tempdir().unwrap();
+        // No chunks, no summary: nothing to index.
+        let plain = dir.path().join("plain.mcap");
+        let unchunked = mcap::WriteOptions::new()
+            .use_chunks(false)
+            .emit_summary_records(false)
+            .emit_chunk_indexes(false);
+        write_mixed(&plain, unchunked, names::ODOMETRY);
+        assert!(super::super::indexed::read(&plain).is_none());
+        assert_eq!(stream_file(&plain).unwrap()["/imu/mag"].mag.len(), 600);
+        // One topic on two channels of different types: only the file order
+        // says which comes first.
+        let mixed = dir.path().join("mixed.mcap");
+        write_mixed(&mixed, mcap::WriteOptions::new(), names::POSE_STAMPED);
+        assert!(super::super::indexed::read(&mixed).is_none());
+        // A message that does not decode: the streaming reader names it.
+        let bad = dir.path().join("bad.mcap");
+        let stored = mcap::WriteOptions::new()
+            .compression(None)
+            .chunk_size(Some(4096));
+        write_mixed(&bad, stored, names::ODOMETRY);
+        let mut bytes = std::fs::read(&bad).unwrap();
+        let at = bytes
+            .windows(8)
+            .position(|w| w == b"imu_link")
+            .expect("a stored frame name");
+        // The frame name's length prefix, four bytes before it: now longer
+        // than the message.
+        bytes[at - 4..at].copy_from_slice(&u32::MAX.to_le_bytes());
+        std::fs::write(&bad, &bytes).unwrap();
+        assert!(super::super::indexed::read(&bad).is_none());
+        let e = stream_file(&bad).unwrap_err().to_string();
+        assert!(e.contains("topic '/imu/mag', message 0"), "{e}");
     }
 }
