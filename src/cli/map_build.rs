@@ -97,7 +97,7 @@ pub struct GpArgs {
     #[arg(long)]
     pub l2: Option<f64>,
     /// Basis functions per domain (tile) [default: enough for the length
-    /// scale, frequencies up to 3.5 / l, at least 500 and at most 2000].
+    /// scale, frequencies up to 3.5 / l, at least 300 and at most 2000].
     #[arg(long)]
     pub basis: Option<usize>,
     /// Core size of a domain (tile) as x,y,z (m); tiles are aligned to the

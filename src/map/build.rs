@@ -134,13 +134,15 @@ pub const MAX_AUTO_BASIS: usize = 2000;
 /// of frequencies below `3.5 / l` on a tile sized from l is about 200; the
 /// maps are better with more (the simulated atrium at the paper's l: 64–132
 /// functions per tile recall 0.26, 256 recall 0.46; EXPERIMENTS.md 5.3).
-pub const MIN_AUTO_BASIS: usize = 500;
+/// 300 on 2 l tiles recalls within 0.01 of 500 and builds 1.5–4× faster
+/// (a tile's Cholesky grows as the cube of the basis; BENCHMARKS.md 5.1).
+pub const MIN_AUTO_BASIS: usize = 300;
 
 /// Default tile core in length scales: a tile then holds the same number
 /// of correlation lengths whatever l, so a fixed basis resolves it. The
 /// fitted l of the simulated lab (0.25 m) on the paper's 5 × 5 × 2 m tiles
 /// asked for far more functions than a tile can hold (recall 0.13); on
-/// 2 l tiles with 500 functions, 1.00 (EXPERIMENTS.md 5.3).
+/// 2 l tiles with 500 functions, 1.00, and with 300 (EXPERIMENTS.md 5.3).
 pub const CORE_TIMES_L: f64 = 2.0;
 
 /// Default overlap in length scales (see [`CORE_TIMES_L`]).
