@@ -84,7 +84,7 @@ pub(super) struct FramedMag {
 }
 
 /// Everything read from one topic.
-#[derive(Debug, Default, PartialEq)]
+#[derive(Debug, PartialEq)]
 pub(super) struct TopicData {
     /// The schema name of the topic's (first) channel.
     pub schema: Option<String>,
@@ -92,8 +92,8 @@ pub(super) struct TopicData {
     pub encoding: String,
     /// Messages on the topic, decoded or not.
     pub messages: usize,
-    /// What its messages are, once the first one is seen.
-    pub kind: Option<Kind>,
+    /// What its messages are (from the topic's first channel).
+    pub kind: Kind,
     /// Magnetometer samples, in file order.
     pub mag: Vec<FramedMag>,
     /// Poses (odometry, `PoseStamped` or tf transforms), in file order.
@@ -105,12 +105,14 @@ pub(super) struct TopicData {
 impl TopicData {
     /// A topic whose channel has this schema and encoding.
     pub fn new(schema: Option<String>, encoding: String) -> Self {
-        let kind = channel_kind(schema.as_deref(), &encoding);
         TopicData {
+            kind: channel_kind(schema.as_deref(), &encoding),
             schema,
             encoding,
-            kind: Some(kind),
-            ..TopicData::default()
+            messages: 0,
+            mag: Vec::new(),
+            poses: Vec::new(),
+            frames: Vec::new(),
         }
     }
 
@@ -119,11 +121,9 @@ impl TopicData {
     pub fn with_capacity(schema: Option<String>, encoding: String, messages: usize) -> Self {
         let mut data = TopicData::new(schema, encoding);
         match data.kind {
-            Some(Kind::Mag) => data.mag.reserve_exact(messages),
-            Some(Kind::Odometry | Kind::PoseStamped | Kind::Tf) => {
-                data.poses.reserve_exact(messages)
-            }
-            _ => {}
+            Kind::Mag => data.mag.reserve_exact(messages),
+            Kind::Odometry | Kind::PoseStamped | Kind::Tf => data.poses.reserve_exact(messages),
+            Kind::Other => {}
         }
         data
     }
@@ -151,7 +151,7 @@ impl TopicData {
     pub fn push(&mut self, data: &[u8]) -> Result<(), String> {
         let index = self.messages;
         self.messages += 1;
-        match self.kind.unwrap_or(Kind::Other) {
+        match self.kind {
             Kind::Other => {}
             Kind::Mag => {
                 let m: msgs::MagneticField = msgs::decode(data)?;
@@ -193,7 +193,7 @@ impl TopicData {
     /// Appends the messages of the same topic that come later in the file
     /// (or in a later file of the bag), their indices shifted to follow
     /// this topic's and their frames renamed into this topic's table.
-    /// Schema and kind stay the first channel's.
+    /// Schema and kind stay this (the first) channel's.
     pub fn append(&mut self, later: TopicData) {
         let shift = self.messages;
         self.messages += later.messages;
@@ -210,11 +210,6 @@ impl TopicData {
             p.child = id(p.child);
             p
         }));
-        if self.kind.is_none() {
-            self.kind = later.kind;
-            self.schema = later.schema;
-            self.encoding = later.encoding;
-        }
     }
 
     /// A pose message's decoded part.

@@ -102,11 +102,12 @@ pub(super) fn read(path: &Path) -> Option<BTreeMap<String, TopicData>> {
 fn summary(path: &Path) -> Option<mcap::Summary> {
     let mut file = File::open(path).ok()?;
     let size = file.metadata().ok()?.len();
-    let mut start = [0u8; 8 + RECORD_PREFIX];
+    let mut start = [0u8; mcap::MAGIC.len() + RECORD_PREFIX];
     file.read_exact(&mut start).ok()?;
-    let header_length = u64::from_le_bytes(start[9..].try_into().ok()?);
-    let fits = header_length < size.saturating_sub(start.len() as u64);
-    if !start.starts_with(mcap::MAGIC) || start[8] != op::HEADER || !fits {
+    let (magic, first) = start.split_at(mcap::MAGIC.len());
+    let (opcode, header) = (first[0], record_length(first)?);
+    let fits = header < size.saturating_sub(start.len() as u64);
+    if magic != mcap::MAGIC || opcode != op::HEADER || !fits {
         return None;
     }
     let mut reader = SummaryReader::new_with_options(
@@ -274,10 +275,17 @@ fn message(body: &[u8]) -> Option<(u16, &[u8])> {
 
 /// The opcode and body of the record at the start of `bytes`.
 fn record(bytes: &[u8]) -> Option<(u8, &[u8])> {
-    let prefix = bytes.get(..RECORD_PREFIX)?;
-    let length = u64::from_le_bytes(prefix[1..].try_into().ok()?);
+    let length = record_length(bytes)?;
     let end = RECORD_PREFIX.checked_add(usize::try_from(length).ok()?)?;
-    Some((prefix[0], bytes.get(RECORD_PREFIX..end)?))
+    Some((bytes[0], bytes.get(RECORD_PREFIX..end)?))
+}
+
+/// The length field of the record at the start of `bytes` (the `u64`
+/// after its opcode).
+fn record_length(bytes: &[u8]) -> Option<u64> {
+    Some(u64::from_le_bytes(
+        bytes.get(1..RECORD_PREFIX)?.try_into().ok()?,
+    ))
 }
 
 /// A chunk's records into `plain`: stored, zstd or lz4, as MCAP allows.

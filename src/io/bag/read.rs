@@ -472,7 +472,7 @@ fn pick(
     wanted: &str,
     listing: &str,
 ) -> Result<String> {
-    let is = |d: &TopicData| d.kind.is_some_and(|k| kinds.contains(&k));
+    let is = |d: &TopicData| kinds.contains(&d.kind);
     let candidates: Vec<&String> = topics
         .iter()
         .filter(|(_, d)| is(d))
@@ -503,7 +503,7 @@ fn pick(
             let foreign: Vec<String> = topics
                 .iter()
                 .filter(|(_, d)| {
-                    d.kind == Some(Kind::Other)
+                    d.kind == Kind::Other
                         && d.schema.as_deref().is_some_and(|s| {
                             let k = kind_of(s);
                             kinds.contains(&k) || wanted.contains(s)
@@ -578,7 +578,7 @@ fn odometry(
             let data = &topics[&topic];
             let poses = trajectory(path, &topic, data)?;
             let body = match data.kind {
-                Some(Kind::Odometry) => data.poses.first().map(|p| data.frame(p.child).to_string()),
+                Kind::Odometry => data.poses.first().map(|p| data.frame(p.child).to_string()),
                 _ => None,
             };
             Ok((poses, format!("'{topic}'"), body))
@@ -590,7 +590,7 @@ fn odometry(
 fn with_tf_hint(e: Error, topics: &BTreeMap<String, TopicData>) -> Error {
     let mut pairs: Vec<String> = topics
         .iter()
-        .filter(|(t, d)| d.kind == Some(Kind::Tf) && t.as_str() != TF_STATIC)
+        .filter(|(t, d)| d.kind == Kind::Tf && t.as_str() != TF_STATIC)
         .flat_map(|(_, d)| {
             d.poses
                 .iter()
@@ -772,7 +772,7 @@ fn unit(q: Quaternion<f64>) -> UnitQuaternion<f64> {
 /// child → (parent, translation, rotation).
 fn static_links(topics: &BTreeMap<String, TopicData>) -> StaticLinks {
     let mut links = BTreeMap::new();
-    if let Some(d) = topics.get(TF_STATIC).filter(|d| d.kind == Some(Kind::Tf)) {
+    if let Some(d) = topics.get(TF_STATIC).filter(|d| d.kind == Kind::Tf) {
         for p in &d.poses {
             let norm = p.rotation.norm();
             if (0.5..=1.5).contains(&norm) && p.position.iter().all(|v| v.is_finite()) {
@@ -824,7 +824,7 @@ fn tf_chain(
     // Dynamic links: child → (parent, poses).
     let mut dynamic: BTreeMap<&str, (&str, Vec<&FramedPose>)> = BTreeMap::new();
     for (topic, d) in topics {
-        if d.kind != Some(Kind::Tf) || topic == TF_STATIC {
+        if d.kind != Kind::Tf || topic == TF_STATIC {
             continue;
         }
         for p in &d.poses {
@@ -1116,7 +1116,7 @@ mod tests {
             assert_eq!((mag.mag.len(), mag.frames.len()), (600, 2), "{name}");
             assert_eq!(indexed["/odom"].poses.len(), 200, "{name}");
             assert_eq!(indexed["/imu/data"].messages, 600, "{name}");
-            assert_eq!(indexed["/status"].kind, Some(Kind::Other), "{name}");
+            assert_eq!(indexed["/status"].kind, Kind::Other, "{name}");
         }
     }
 
