@@ -68,20 +68,55 @@ fn gpu_backend_reports_stage_times() {
         results.iter().map(|r| r.votes as u64).sum::<u64>()
     );
     assert!(times.candidates > 0 && times.candidates < times.votes);
+    // Every match was examined, and more besides (cells hold non-matches).
+    assert!(times.nodes_scanned > times.votes);
+    assert_eq!(
+        times.matches_per_sample,
+        times.votes as f64 / times.samples as f64
+    );
     assert!(times.total_s > 0.0 && times.windows_per_s > 0.0);
     let json = serde_json::to_value(&times).unwrap();
     for key in [
         "upload_s",
         "match_s",
-        "vote_s",
-        "count_s",
+        "vote_count_s",
         "readback_s",
         "refine_s",
         "windows_per_s",
+        "nodes_scanned_per_sample",
+        "matches_per_sample",
     ] {
         assert!(json[key].as_f64().is_some_and(|v| v >= 0.0), "{key}");
     }
     assert!(backend.describe().starts_with("gpu ("));
+}
+
+/// Issue C2: once a batch has run, the same batch again makes no buffer and
+/// no bind group, and costs at most 3 submissions per vote chunk (matching,
+/// voting with the filter, the candidates' read-back).
+#[test]
+fn a_gpu_batch_in_the_steady_state_creates_nothing() {
+    if common::gpu().is_none() {
+        return;
+    }
+    // A device of its own: the shared one counts the other tests' work too.
+    let gpu = std::sync::Arc::new(maght::gpu::Gpu::new().unwrap());
+    let (localizer, windows) = common::oracle_windows(5);
+    // Small vote chunks, so that there are several of them.
+    let options = GpuOptions {
+        max_votes_per_chunk: Some(20_000),
+        ..GpuOptions::default()
+    };
+    let backend = GpuLocalizer::with_gpu(&localizer, gpu, options).unwrap();
+    let (first, cold) = backend.candidates_timed(&windows).unwrap();
+    let (second, warm) = backend.candidates_timed(&windows).unwrap();
+    common::assert_same_results(&second, &first);
+    common::assert_same_results(&second, &localizer.candidate_batch(&windows));
+    assert!(warm.vote_chunks >= 2, "{} vote chunks", warm.vote_chunks);
+    assert!(cold.counts.buffers_created > 0 && cold.counts.bind_groups_created > 0);
+    assert_eq!(warm.counts.buffers_created, 0, "{warm:?}");
+    assert_eq!(warm.counts.bind_groups_created, 0, "{warm:?}");
+    assert!(warm.submits_per_vote_chunk <= 3.0, "{warm:?}");
 }
 
 /// The oracle scenario of seed 7 written as the three input files.

@@ -10,7 +10,7 @@ use maght::gpu::feature_grid::{FeatureGrid, GridPlan, feature_grid, grid_plan};
 use maght::gpu::grid_count::{VoteGrid, compact, grid_count};
 use maght::gpu::layout::{CountParams, Dispatch, GridParams, Slot};
 use maght::gpu::prefix_sum::prefix_sum;
-use maght::gpu::range_match::range_match;
+use maght::gpu::range_match::{candidate_cells, nodes_scanned, range_match};
 use maght::gpu::vote::{grid_matches, vote};
 use maght::gpu::{Gpu, shaders};
 use maght::layout::{MapNode, Sample, Vote};
@@ -330,6 +330,43 @@ fn range_match_matches_mirror_and_kd_tree() {
             assert_eq!(grid_matches(&grid, nodes, s), brute, "case {case}");
             assert_eq!(count as usize, brute.len(), "case {case}");
         }
+    }
+}
+
+/// The scan counter of `maght bench` (issue C2) is the size of the cells
+/// the shader walks, and never less than the matches it finds there.
+#[test]
+fn nodes_scanned_is_the_size_of_the_candidate_cells() {
+    let mut r = rng(4);
+    let mut cases = vec![
+        (
+            random_nodes(&mut r, 4000),
+            random_samples(&mut r, 2000, 3.0),
+            3.0,
+        ),
+        (
+            random_nodes(&mut r, 300),
+            random_samples(&mut r, 200, 0.5),
+            0.5,
+        ),
+        (Vec::new(), random_samples(&mut r, 20, 3.0), 3.0),
+    ];
+    cases.push(border_case(&mut r));
+    for (case, (nodes, samples, delta_max)) in cases.iter().enumerate() {
+        let (_, grid) = plan_and_grid(nodes, *delta_max);
+        let matches = range_match(&grid, nodes, samples);
+        let mut some_scanned = false;
+        for (s, &m) in samples.iter().zip(&matches) {
+            let cells: usize = candidate_cells(&grid, s).iter().map(|c| c.len()).sum();
+            let scanned = nodes_scanned(&grid, s);
+            assert_eq!(scanned, cells, "case {case}");
+            assert!(scanned >= m as usize, "case {case}");
+            some_scanned |= scanned > m as usize;
+        }
+        assert!(
+            nodes.is_empty() || some_scanned,
+            "case {case}: the cells hold only matches"
+        );
     }
 }
 

@@ -2,9 +2,10 @@
 //! refinement and the CPU path for the windows the GPU cannot take.
 
 use super::context::{Gpu, GpuCounts};
-use super::feature_grid::{GridPlan, grid_plan};
+use super::feature_grid::{FeatureGrid, GridPlan, feature_grid, grid_plan};
 use super::grid_count::{HEADING_TOLERANCE, VoteGrid, table_size, window_layout};
 use super::layout::Slot;
+use super::recorder::BindCache;
 use super::stages::{CountBuffers, GpuGrid, GpuVoteGrid};
 use crate::cluster::dbscan;
 use crate::error::{Error, Result};
@@ -52,9 +53,10 @@ struct Caps {
 
 /// Where the time of a batch went, for `maght bench` and `examples/gpu_bench.rs`.
 ///
-/// The GPU stages are timed on the host around a submission and its wait,
-/// so they include the submission overhead; they add up to the GPU
-/// thread's busy time. `refine_s` is the CPU time of DBSCAN + estimate on
+/// The GPU work is timed on the host around each submission and its wait
+/// (three per vote chunk: matching, voting with the filter, the
+/// candidates' read-back), so the times include the submission overhead;
+/// they add up to the GPU thread's busy time. `refine_s` is the CPU time of DBSCAN + estimate on
 /// the read-back candidates (wall time of the refinement thread), which runs
 /// while the GPU works on the next chunk; `cpu_path_s` is the CPU path for
 /// the windows the GPU could not take. `total_s` is the wall time of the
@@ -78,16 +80,25 @@ pub struct StageTimes {
     pub votes: u64,
     /// Votes kept by grid_count and read back.
     pub candidates: u64,
-    /// Uploads of samples and per-chunk tables (s).
+    /// Map entries the matching examined, summed over the samples (the
+    /// feature-grid cells around each sample: the count pass and the vote
+    /// pass each examine them once).
+    pub nodes_scanned: u64,
+    /// `nodes_scanned / samples`.
+    pub nodes_scanned_per_sample: f64,
+    /// `votes / samples`: the matches per sample.
+    pub matches_per_sample: f64,
+    /// Uploads of samples and per-chunk tables, and finding the pooled
+    /// buffers (s).
     pub upload_s: f64,
-    /// range_match and its prefix sum (s).
+    /// The sample chunks' submissions: range_match, its prefix sum and
+    /// the offsets' read-back (s).
     pub match_s: f64,
-    /// vote (s).
-    pub vote_s: f64,
-    /// grid_count (hashing, sorting by cell, the ε counts), its prefix
-    /// sums and the compaction (s).
-    pub count_s: f64,
-    /// Read-backs of offsets and candidates (s).
+    /// The vote chunks' main submissions: vote, grid_count (hashing,
+    /// sorting by cell, the ε counts), its prefix sums, the compaction and
+    /// the read-back of each window's kept count (s).
+    pub vote_count_s: f64,
+    /// The candidates' read-backs (s).
     pub readback_s: f64,
     /// DBSCAN, estimate and finish on the candidates (s, overlapping the GPU).
     pub refine_s: f64,
@@ -104,10 +115,12 @@ pub struct StageTimes {
     pub submits_per_vote_chunk: f64,
 }
 
-/// Reusable device buffers, grown on demand up to the chunk caps.
+/// Reusable device buffers, grown on demand up to the chunk caps, and the
+/// bind groups made of them.
 #[derive(Default)]
 struct Pool {
     buffers: HashMap<&'static str, wgpu::Buffer>,
+    binds: BindCache,
 }
 
 impl Pool {
@@ -122,7 +135,10 @@ impl Pool {
         // for every slightly larger chunk.
         let size = bytes.next_power_of_two().min(gpu.max_binding()).max(bytes);
         let b = gpu.storage(name, size);
-        self.buffers.insert(name, b.clone());
+        if let Some(old) = self.buffers.insert(name, b.clone()) {
+            // Its bind groups would keep it alive.
+            self.binds.forget(&old);
+        }
         b
     }
 }
@@ -133,6 +149,8 @@ pub struct GpuLocalizer<'a> {
     gpu: Arc<Gpu>,
     grid: GpuGrid,
     plan: GridPlan,
+    /// The same feature grid on the host, to count what the matching scans.
+    host_grid: FeatureGrid,
     /// Largest |coordinate| of a gridded node (m).
     node_bound: f64,
     /// Why every window goes to the CPU path, if it does.
@@ -184,11 +202,13 @@ impl<'a> GpuLocalizer<'a> {
             node_bound = node_bound.max(f64::from(n.px.abs().max(n.py.abs()).max(n.pz.abs())));
         }
         let caps = caps(&gpu, &options, plan.candidates.len());
+        let host_grid = feature_grid(nodes, &plan);
         Ok(GpuLocalizer {
             localizer,
             gpu,
             grid,
             plan,
+            host_grid,
             node_bound,
             cpu_only,
             caps,
@@ -280,13 +300,23 @@ impl<'a> GpuLocalizer<'a> {
         let bound = (self.node_bound + 1.0001 * sample_bound) * (1.0 + 1e-6) + 1.0;
         let dp = self.localizer.dbscan_params();
         let vote_grid = VoteGrid::new(dp.eps, dp.yaw_scale, dp.min_pts, bound);
-        let gpu_vote_grid = self.gpu.upload_vote_grid(&vote_grid);
 
         let mut results: Vec<Option<Candidate>> = vec![None; windows.len()];
         let mut pool = self
             .pool
             .lock()
             .map_err(|_| Error::Gpu("the buffer pool's lock is poisoned".into()))?;
+        let thresholds = if vote_grid.thresholds.is_empty() {
+            vec![0.0f32]
+        } else {
+            vote_grid.thresholds.clone()
+        };
+        let thresholds_buf = pool.get(&self.gpu, "yaw thresholds", thresholds.len() as u64 * 4);
+        self.gpu.write(&thresholds_buf, &thresholds);
+        let gpu_vote_grid = GpuVoteGrid {
+            params: vote_grid.params,
+            thresholds: thresholds_buf,
+        };
         let refined = std::thread::scope(|scope| -> Result<Vec<(usize, Candidate)>> {
             let (tx, rx) = mpsc::sync_channel::<Job>(2);
             let refiner = scope.spawn(move || {
@@ -378,6 +408,9 @@ impl<'a> GpuLocalizer<'a> {
         times.counts = self.gpu.counts().since(counts_before);
         times.submits_per_vote_chunk =
             times.counts.submits as f64 / times.vote_chunks.max(1) as f64;
+        let samples = times.samples.max(1) as f64;
+        times.nodes_scanned_per_sample = times.nodes_scanned as f64 / samples;
+        times.matches_per_sample = times.votes as f64 / samples;
         Ok((results, times))
     }
 
@@ -407,6 +440,10 @@ impl<'a> GpuLocalizer<'a> {
         let n_samples = samples.len() as u32;
         times.sample_chunks += 1;
         times.samples += u64::from(n_samples);
+        times.nodes_scanned += samples
+            .iter()
+            .map(|s| super::range_match::nodes_scanned(&self.host_grid, s) as u64)
+            .sum::<u64>();
 
         let t = Instant::now();
         let samples_buf = pool.get(gpu, "samples", u64::from(n_samples) * SAMPLE_BYTES);
@@ -415,31 +452,20 @@ impl<'a> GpuLocalizer<'a> {
         let counts = pool.get(gpu, "counts", counts_bytes);
         let status = pool.get(gpu, "status", status_bytes);
         gpu.write(&samples_buf, &samples);
-        gpu.run("upload", |enc| {
-            enc.clear_buffer(&counts, 0, Some(counts_bytes));
-            enc.clear_buffer(&status, 0, Some(status_bytes));
-            Ok(())
-        })?;
         times.upload_s += t.elapsed().as_secs_f64();
 
+        // One submission: clear, count the matches, turn the counts into
+        // offsets, read the offsets back.
         let t = Instant::now();
-        gpu.run("range_match", |enc| {
-            gpu.encode_range_match(
-                enc,
-                &self.grid,
-                &samples_buf,
-                &counts,
-                &status,
-                0,
-                n_samples,
-            )?;
-            gpu.encode_prefix_sum(enc, &counts, n_samples + 1)
+        let (pending, readback) = gpu.submit("range_match", Some(&mut pool.binds), |rec| {
+            rec.clear(&counts, counts_bytes);
+            rec.clear(&status, status_bytes);
+            rec.encode_range_match(&self.grid, &samples_buf, &counts, &status, 0, n_samples)?;
+            rec.prefix_sum(&counts, n_samples + 1)?;
+            rec.read_back::<u32>(&counts, 0, n_samples as usize + 1)
         })?;
+        let offsets = readback.take(pending)?;
         times.match_s += t.elapsed().as_secs_f64();
-
-        let t = Instant::now();
-        let offsets: Vec<u32> = gpu.read(&counts, n_samples as usize + 1, "offsets read-back")?;
-        times.readback_s += t.elapsed().as_secs_f64();
 
         // Split into runs of consecutive windows that fit one vote chunk.
         // The offsets come from the GPU: check them before trusting them.
@@ -540,23 +566,6 @@ impl<'a> GpuLocalizer<'a> {
         times.votes += u64::from(nv);
 
         let t = Instant::now();
-        let votes = pool.get(gpu, "votes", u64::from(nv) * VOTE_BYTES);
-        gpu.run("vote", |enc| {
-            gpu.encode_vote(
-                enc,
-                &self.grid,
-                sb.samples,
-                sb.offsets,
-                &votes,
-                sb.status,
-                s0,
-                s1 - s0,
-                base,
-            )
-        })?;
-        times.vote_s += t.elapsed().as_secs_f64();
-
-        let t = Instant::now();
         let layout = window_layout(votes_of_run);
         let n_slots = layout[layout.len() - 1];
         debug_assert_eq!(
@@ -566,6 +575,7 @@ impl<'a> GpuLocalizer<'a> {
                 .map(|&n| u64::from(table_size(n)))
                 .sum::<u64>()
         );
+        let votes = pool.get(gpu, "votes", u64::from(nv) * VOTE_BYTES);
         let windows_buf = pool.get(gpu, "windows", layout.len() as u64 * 4);
         gpu.write(&windows_buf, &layout);
         let slots = u64::from(n_slots);
@@ -579,6 +589,7 @@ impl<'a> GpuLocalizer<'a> {
         let flags = pool.get(gpu, "flags", flags_bytes);
         let compact = pool.get(gpu, "compact", u64::from(nv) * VOTE_BYTES);
         let window_kept = pool.get(gpu, "window kept", kept_bytes);
+        times.upload_s += t.elapsed().as_secs_f64();
         let bufs = CountBuffers {
             votes: &votes,
             windows: &windows_buf,
@@ -589,23 +600,35 @@ impl<'a> GpuLocalizer<'a> {
             compact: &compact,
             window_kept: &window_kept,
         };
-        gpu.run("grid_count", |enc| {
-            enc.clear_buffer(&table, 0, Some(table_bytes));
-            enc.clear_buffer(&cell_start, 0, Some(cell_bytes));
-            enc.clear_buffer(&flags, 0, Some(flags_bytes));
-            gpu.encode_grid_count(enc, vote_grid, &bufs, nv, n_windows, n_slots)
-        })?;
-        times.count_s += t.elapsed().as_secs_f64();
+        // One submission: cast the votes, filter them, compact the kept
+        // ones, and read back how many each window kept and the status.
+        let t = Instant::now();
+        let ((kept, status), readback) =
+            gpu.submit("vote and grid_count", Some(&mut pool.binds), |rec| {
+                rec.encode_vote(
+                    &self.grid,
+                    sb.samples,
+                    sb.offsets,
+                    &votes,
+                    sb.status,
+                    s0,
+                    s1 - s0,
+                    base,
+                )?;
+                rec.clear(&table, table_bytes);
+                rec.clear(&cell_start, cell_bytes);
+                rec.clear(&flags, flags_bytes);
+                rec.encode_grid_count(vote_grid, &bufs, nv, n_windows, n_slots)?;
+                Ok((
+                    rec.read_back::<u32>(&window_kept, 0, n_windows as usize + 2)?,
+                    rec.read_back::<u32>(sb.status, s0 as usize, (s1 - s0) as usize)?,
+                ))
+            })?;
+        let kept = readback.take(kept)?;
+        let status = readback.take(status)?;
+        times.vote_count_s += t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        let kept: Vec<u32> =
-            gpu.read(&window_kept, n_windows as usize + 2, "candidates read-back")?;
-        let status: Vec<u32> = gpu.read_at(
-            sb.status,
-            s0 as usize,
-            (s1 - s0) as usize,
-            "status read-back",
-        )?;
         let mut job = Job {
             windows: Vec::with_capacity(run.len()),
             candidates: Vec::new(),
@@ -614,11 +637,12 @@ impl<'a> GpuLocalizer<'a> {
             // A hash-table insertion failed: nothing of this run can be
             // trusted, so all of it goes to the CPU path.
             cpu_path.extend(&chunk[run]);
-            times.readback_s += t.elapsed().as_secs_f64();
             return Ok(job);
         }
         let total = kept[n_windows as usize];
-        job.candidates = gpu.read(&compact, total as usize, "candidates read-back")?;
+        if total > 0 {
+            job.candidates = gpu.read(&compact, total as usize, "candidates read-back")?;
+        }
         times.readback_s += t.elapsed().as_secs_f64();
         times.candidates += u64::from(total);
         for (j, k) in run.enumerate() {

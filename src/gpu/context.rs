@@ -1,28 +1,21 @@
-//! The wgpu device, the compiled stages and the small helpers every stage
-//! uses: buffers, bind groups, dispatch grids, submission and read-back.
+//! The wgpu device, the compiled stages, buffers and the host-side
+//! counters; recording and submitting is [`super::recorder`].
 //!
 //! Every wgpu error (validation, out of memory, device lost, a failed map)
 //! becomes [`Error::Gpu`]: an uncaptured-error handler records it and each
 //! submission checks for it.
 
-use super::layout::{Dispatch, WORKGROUP};
+use super::kernel::Kernel;
+use super::recorder::Lane;
 use super::shaders;
 use crate::error::{Error, Result};
 use bytemuck::Pod;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use wgpu::util::DeviceExt;
 
 /// Smallest buffer made: a binding must hold at least one element of its
 /// array, and the largest element (MapNode) is 32 bytes.
 pub(crate) const MIN_BUFFER: u64 = 64;
-
-/// One compute stage: its pipeline and the layout of its bind group 0.
-pub(crate) struct Kernel {
-    pub(crate) name: &'static str,
-    pipeline: wgpu::ComputePipeline,
-    layout: wgpu::BindGroupLayout,
-}
 
 /// The compiled stages.
 pub(crate) struct Kernels {
@@ -43,16 +36,22 @@ pub struct Gpu {
     pub(crate) kernels: Kernels,
     errors: Arc<Mutex<Vec<String>>>,
     counters: Counters,
+    /// Uniform rings, scratch and staging of finished submissions, for the
+    /// next ones (one per submission in flight).
+    lanes: Mutex<Vec<Lane>>,
 }
 
 /// The host-side operations that cost a round trip or an allocation on a
 /// real driver, counted as they happen (issue C2: the benchmark reports
 /// them so that a regression shows even where no GPU is there to time it).
 #[derive(Debug, Default)]
-struct Counters {
-    submits: AtomicU64,
-    buffers: AtomicU64,
-    bind_groups: AtomicU64,
+pub(crate) struct Counters {
+    /// Queue submissions.
+    pub(crate) submits: AtomicU64,
+    /// Buffers created.
+    pub(crate) buffers: AtomicU64,
+    /// Bind groups created.
+    pub(crate) bind_groups: AtomicU64,
 }
 
 /// What a [`Gpu`] has done so far ([`Gpu::counts`]); the difference of two
@@ -137,12 +136,12 @@ impl Gpu {
         });
         let limits = device.limits();
         let kernels = Kernels {
-            feature_grid: Kernel::new(&device, "feature_grid", shaders::FEATURE_GRID),
-            range_match: Kernel::new(&device, "range_match", shaders::RANGE_MATCH),
-            vote: Kernel::new(&device, "vote", shaders::VOTE),
-            grid_count: Kernel::new(&device, "grid_count", shaders::GRID_COUNT),
-            compact: Kernel::new(&device, "compact", shaders::COMPACT),
-            prefix_sum: Kernel::new(&device, "prefix_sum", shaders::PREFIX_SUM),
+            feature_grid: Kernel::new(&device, "feature_grid", shaders::FEATURE_GRID)?,
+            range_match: Kernel::new(&device, "range_match", shaders::RANGE_MATCH)?,
+            vote: Kernel::new(&device, "vote", shaders::VOTE)?,
+            grid_count: Kernel::new(&device, "grid_count", shaders::GRID_COUNT)?,
+            compact: Kernel::new(&device, "compact", shaders::COMPACT)?,
+            prefix_sum: Kernel::new(&device, "prefix_sum", shaders::PREFIX_SUM)?,
         };
         let gpu = Gpu {
             device,
@@ -152,6 +151,7 @@ impl Gpu {
             kernels,
             errors,
             counters: Counters::default(),
+            lanes: Mutex::new(Vec::new()),
         };
         gpu.check("creating the pipelines")?;
         Ok(gpu)
@@ -213,11 +213,36 @@ impl Gpu {
             .min(self.limits.max_buffer_size)
     }
 
+    /// The wgpu device.
+    pub(crate) fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    /// The device's queue.
+    pub(crate) fn queue(&self) -> &wgpu::Queue {
+        &self.queue
+    }
+
+    /// The host-side counters ([`Gpu::counts`] reads them).
+    pub(crate) fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// The lanes of finished submissions, for the next ones.
+    pub(crate) fn lanes(&self) -> &Mutex<Vec<Lane>> {
+        &self.lanes
+    }
+
+    /// A buffer, counted.
+    pub(crate) fn create_counted(&self, desc: &wgpu::BufferDescriptor<'_>) -> wgpu::Buffer {
+        self.counters.buffers.fetch_add(1, Ordering::Relaxed);
+        self.device.create_buffer(desc)
+    }
+
     /// A storage buffer of at least `bytes` bytes (rounded up to 16, at
     /// least 64: bindings may not be empty nor shorter than one element).
     pub(crate) fn storage(&self, label: &str, bytes: u64) -> wgpu::Buffer {
-        self.counters.buffers.fetch_add(1, Ordering::Relaxed);
-        self.device.create_buffer(&wgpu::BufferDescriptor {
+        self.create_counted(&wgpu::BufferDescriptor {
             label: Some(label),
             size: bytes.max(MIN_BUFFER).next_multiple_of(16),
             usage: wgpu::BufferUsages::STORAGE
@@ -231,29 +256,17 @@ impl Gpu {
     pub(crate) fn upload<T: Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
         let bytes: &[u8] = bytemuck::cast_slice(data);
         let buffer = self.storage(label, bytes.len() as u64);
-        if !bytes.is_empty() {
-            self.queue.write_buffer(&buffer, 0, bytes);
-        }
+        self.write(&buffer, data);
         buffer
     }
 
-    /// Writes `data` at the start of `buffer`.
+    /// Writes `data` at the start of `buffer` (done before the next
+    /// submission's commands run).
     pub(crate) fn write<T: Pod>(&self, buffer: &wgpu::Buffer, data: &[T]) {
         let bytes: &[u8] = bytemuck::cast_slice(data);
         if !bytes.is_empty() {
             self.queue.write_buffer(buffer, 0, bytes);
         }
-    }
-
-    /// A uniform buffer holding `value`.
-    pub(crate) fn uniform<T: Pod>(&self, value: &T) -> wgpu::Buffer {
-        self.counters.buffers.fetch_add(1, Ordering::Relaxed);
-        self.device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("uniform"),
-                contents: bytemuck::bytes_of(value),
-                usage: wgpu::BufferUsages::UNIFORM,
-            })
     }
 
     /// A command encoder.
@@ -262,226 +275,6 @@ impl Gpu {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("maght"),
             })
-    }
-
-    /// Records one dispatch of `kernel` over `items` invocations (rounded up
-    /// to workgroups), binding `buffers` to bindings 0, 1, ... in order.
-    /// Nothing is recorded for zero items.
-    pub(crate) fn dispatch(
-        &self,
-        encoder: &mut wgpu::CommandEncoder,
-        kernel: &Kernel,
-        items: u64,
-        buffers: &[&wgpu::Buffer],
-    ) -> Result<()> {
-        self.dispatch_workgroups(
-            encoder,
-            kernel,
-            items.div_ceil(u64::from(WORKGROUP)),
-            buffers,
-        )
-    }
-
-    /// Like [`Gpu::dispatch`], with the number of workgroups given.
-    pub(crate) fn dispatch_workgroups(
-        &self,
-        encoder: &mut wgpu::CommandEncoder,
-        kernel: &Kernel,
-        workgroups: u64,
-        buffers: &[&wgpu::Buffer],
-    ) -> Result<()> {
-        if workgroups == 0 {
-            return Ok(());
-        }
-        let (x, y) = grid_for(workgroups, self.limits.max_compute_workgroups_per_dimension)
-            .ok_or_else(|| {
-                Error::Gpu(format!(
-                    "{}: {workgroups} workgroups exceed the device's dispatch limits",
-                    kernel.name
-                ))
-            })?;
-        let entries: Vec<wgpu::BindGroupEntry> = buffers
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
-        self.counters.bind_groups.fetch_add(1, Ordering::Relaxed);
-        let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some(kernel.name),
-            layout: &kernel.layout,
-            entries: &entries,
-        });
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some(kernel.name),
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(&kernel.pipeline);
-        pass.set_bind_group(0, &bind_group, &[]);
-        pass.dispatch_workgroups(x, y, 1);
-        Ok(())
-    }
-
-    /// Records an exclusive prefix sum of the first `n` u32 of `data`
-    /// (`shaders/prefix_sum.wgsl`, recursively over the block sums).
-    pub(crate) fn encode_prefix_sum(
-        &self,
-        encoder: &mut wgpu::CommandEncoder,
-        data: &wgpu::Buffer,
-        n: u32,
-    ) -> Result<()> {
-        if n == 0 {
-            return Ok(());
-        }
-        let block = super::layout::SCAN_BLOCK;
-        let blocks = n.div_ceil(block);
-        let sums = self.storage("scan sums", u64::from(blocks) * 4);
-        let k = &self.kernels.prefix_sum;
-        let p0 = self.uniform(&Dispatch {
-            n,
-            begin: 0,
-            base: 0,
-            phase: 0,
-        });
-        self.dispatch_workgroups(encoder, k, u64::from(blocks), &[&p0, data, &sums])?;
-        if blocks > 1 {
-            self.encode_prefix_sum(encoder, &sums, blocks)?;
-            let p1 = self.uniform(&Dispatch {
-                n,
-                begin: 0,
-                base: 0,
-                phase: 1,
-            });
-            self.dispatch_workgroups(encoder, k, u64::from(blocks), &[&p1, data, &sums])?;
-        }
-        Ok(())
-    }
-
-    /// Runs one step: `encode` records commands (and may create buffers),
-    /// then they are submitted and waited for. Every wgpu error raised
-    /// meanwhile on this thread is caught by error scopes and returned as
-    /// [`Error::Gpu`] naming `what`, so that no output of a failed step is
-    /// ever used, and errors of other threads sharing the device are not
-    /// mistaken for ours.
-    pub(crate) fn run<T>(
-        &self,
-        what: &str,
-        encode: impl FnOnce(&mut wgpu::CommandEncoder) -> Result<T>,
-    ) -> Result<T> {
-        let scopes = [
-            self.device.push_error_scope(wgpu::ErrorFilter::Validation),
-            self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory),
-            self.device.push_error_scope(wgpu::ErrorFilter::Internal),
-        ];
-        let result = (|| {
-            let mut encoder = self.encoder();
-            let value = encode(&mut encoder)?;
-            self.counters.submits.fetch_add(1, Ordering::Relaxed);
-            let index = self.queue.submit([encoder.finish()]);
-            self.device
-                .poll(wgpu::PollType::Wait {
-                    submission_index: Some(index),
-                    timeout: None,
-                })
-                .map_err(|e| Error::Gpu(format!("{what}: {e}")))?;
-            Ok(value)
-        })();
-        // Pop in reverse order of pushing.
-        let mut caught = None;
-        for scope in scopes.into_iter().rev() {
-            if let Some(e) = pollster::block_on(scope.pop()) {
-                caught.get_or_insert(e);
-            }
-        }
-        if let Some(e) = caught {
-            return Err(Error::Gpu(format!("{what}: {e}")));
-        }
-        self.check(what)?;
-        result
-    }
-
-    /// Reads `len` items of type `T` from the start of `buffer`.
-    pub(crate) fn read<T: Pod>(
-        &self,
-        buffer: &wgpu::Buffer,
-        len: usize,
-        what: &str,
-    ) -> Result<Vec<T>> {
-        self.read_at(buffer, 0, len, what)
-    }
-
-    /// Reads items `first..first + len` of type `T` from `buffer` through a
-    /// `MAP_READ` staging buffer (empty reads do nothing).
-    pub(crate) fn read_at<T: Pod>(
-        &self,
-        buffer: &wgpu::Buffer,
-        first: usize,
-        len: usize,
-        what: &str,
-    ) -> Result<Vec<T>> {
-        let item = std::mem::size_of::<T>() as u64;
-        let offset = first as u64 * item;
-        let bytes = len as u64 * item;
-        if bytes == 0 {
-            return Ok(Vec::new());
-        }
-        // Copies and maps are in multiples of 4 bytes; T is made of 32-bit fields.
-        self.counters.buffers.fetch_add(1, Ordering::Relaxed);
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("read-back"),
-            size: bytes,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        self.run(what, |encoder| {
-            encoder.copy_buffer_to_buffer(buffer, offset, &staging, 0, bytes);
-            Ok(())
-        })?;
-        let (tx, rx) = std::sync::mpsc::channel();
-        staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu(format!("{what}: {e}")))?;
-        rx.recv()
-            .map_err(|_| Error::Gpu(format!("{what}: the read-back was dropped")))?
-            .map_err(|e| Error::Gpu(format!("{what}: {e}")))?;
-        let out = {
-            let view = staging
-                .slice(..)
-                .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("{what}: {e}")))?;
-            bytemuck::pod_collect_to_vec(&view)
-        };
-        staging.unmap();
-        self.check(what)?;
-        Ok(out)
-    }
-}
-
-impl Kernel {
-    fn new(device: &wgpu::Device, name: &'static str, source: &'static str) -> Kernel {
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(name),
-            source: wgpu::ShaderSource::Wgsl(source.into()),
-        });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(name),
-            layout: None,
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
-        let layout = pipeline.get_bind_group_layout(0);
-        Kernel {
-            name,
-            pipeline,
-            layout,
-        }
     }
 }
 

@@ -48,6 +48,18 @@
 //! after 65535 loop iterations). No window is ever dropped. The CPU
 //! refinement of one run overlaps the GPU work of the next.
 //!
+//! # Host side
+//!
+//! A vote chunk costs three submissions: matching with its prefix sum and
+//! the offsets' read-back (once per sample chunk), then voting, the
+//! grid-count filter and the compaction with the kept counts' read-back,
+//! then the candidates' read-back. Buffers come from a pool that grows to
+//! the chunk sizes; uniforms go through a ring bound at dynamic offsets, and
+//! the bind groups of pooled buffers are made once (`recorder`); each
+//! stage's bindings are named and checked against the shader's own
+//! declarations (`kernel`). After the first batch, a batch of the same size
+//! creates no buffer and no bind group (`maght bench` counts them).
+//!
 //! # Example
 //!
 //! ```no_run
@@ -71,12 +83,14 @@ pub mod context;
 pub mod feature_grid;
 #[doc(hidden)]
 pub mod grid_count;
+mod kernel;
 #[doc(hidden)]
 pub mod layout;
 #[doc(hidden)]
 pub mod prefix_sum;
 #[doc(hidden)]
 pub mod range_match;
+mod recorder;
 #[doc(hidden)]
 pub mod shaders;
 #[doc(hidden)]

@@ -30,6 +30,29 @@ pub fn candidate_cells(grid: &FeatureGrid, sample: &Sample) -> Vec<std::ops::Ran
     cells
 }
 
+/// How many grid entries the shader examines for `sample` (the sizes of
+/// [`candidate_cells`]): the work of the count pass, and again of the vote
+/// pass, for one sample.
+pub fn nodes_scanned(grid: &FeatureGrid, sample: &Sample) -> usize {
+    let p = &grid.params;
+    if sample.delta.is_nan() || sample.delta < 0.0 {
+        return 0;
+    }
+    let [x0, x1, y0, y1] = neighbour_box(sample.fxy, sample.fz, p);
+    if x0 > x1 || y0 > y1 {
+        return 0;
+    }
+    (x0..=x1)
+        .map(|x| {
+            // The cells (x, y0..=y1) are consecutive in the CSR.
+            let row = x as u32 * p.ny;
+            let c0 = (row + y0 as u32) as usize;
+            let c1 = (row + y1 as u32 + 1) as usize;
+            (grid.start[c1] - grid.start[c0]) as usize
+        })
+        .sum()
+}
+
 /// CPU mirror of `shaders/range_match.wgsl`: the match count of every sample.
 pub fn range_match(grid: &FeatureGrid, nodes: &[MapNode], samples: &[Sample]) -> Vec<u32> {
     samples

@@ -1,12 +1,13 @@
-//! Recording each stage into a command encoder, and one-shot runners that
-//! upload inputs, run one stage and read its output back — the runners are
-//! what the parity tests compare with the CPU mirrors, and they record the
-//! stages with the same functions as the batch driver.
+//! Recording each stage into a submission ([`Recorder`]), and one-shot
+//! runners that upload inputs, run one stage and read its output back — the
+//! runners are what the parity tests compare with the CPU mirrors, and they
+//! record the stages with the same functions as the batch driver.
 
 use super::context::Gpu;
 use super::feature_grid::{FeatureGrid, GridPlan, feature_grid};
 use super::grid_count::{GridCountOutput, VoteGrid, window_layout};
 use super::layout::{CountParams, Dispatch, GridParams, Slot};
+use super::recorder::{Bind, Recorder};
 use crate::error::{Error, Result};
 use crate::layout::{MapNode, Sample, Vote};
 
@@ -14,7 +15,6 @@ use crate::layout::{MapNode, Sample, Vote};
 pub struct GpuGrid {
     /// The grid geometry.
     pub params: GridParams,
-    pub(crate) params_buf: wgpu::Buffer,
     pub(crate) start: wgpu::Buffer,
     pub(crate) sorted: wgpu::Buffer,
     pub(crate) feat: wgpu::Buffer,
@@ -26,6 +26,16 @@ pub struct GpuGrid {
 pub(crate) struct GpuVoteGrid {
     pub(crate) params: CountParams,
     pub(crate) thresholds: wgpu::Buffer,
+}
+
+/// The dispatch parameters of pass `phase` over `n` items.
+fn pass(n: u32, phase: u32) -> Dispatch {
+    Dispatch {
+        n,
+        begin: 0,
+        base: 0,
+        phase,
+    }
 }
 
 /// The buffers `grid_count` and `compact` work on for one run of windows.
@@ -81,7 +91,6 @@ impl Gpu {
                 .ok_or_else(|| Error::Gpu("feature grid too large".into()))?;
         let n = plan.candidates.len() as u64;
         let cells_bytes = (u64::from(n_cells) + 1) * 4;
-        let params_buf = self.uniform(&p);
         let nodes_buf = self.upload("nodes", nodes);
         let cand = self.upload("grid candidates", &plan.candidates);
         let node_cell = self.storage("node cells", n * 4);
@@ -91,45 +100,39 @@ impl Gpu {
         let sorted = self.storage("grid nodes", n * 4);
         let feat = self.storage("grid features", n * 8);
         let k = &self.kernels.feature_grid;
-        self.run("feature_grid", |enc| {
-            let phase = |phase| {
-                self.uniform(&Dispatch {
-                    n: n as u32,
-                    begin: 0,
-                    base: 0,
-                    phase,
-                })
+        let (cells, readback) = self.submit("feature_grid", None, |rec| {
+            let phase = |rec: &mut Recorder<'_>, phase| {
+                let d = pass(n as u32, phase);
+                rec.dispatch(
+                    k,
+                    n,
+                    &[
+                        Bind::uniform("grid", &p),
+                        Bind::uniform("d", &d),
+                        Bind::storage("nodes", &nodes_buf),
+                        Bind::storage("cand", &cand),
+                        Bind::storage("node_cell", &node_cell),
+                        Bind::storage("cursor", &cursor),
+                        Bind::storage("start", &start),
+                        Bind::storage("scratch", &scratch),
+                        Bind::storage("sorted", &sorted),
+                        Bind::storage("feat", &feat),
+                    ],
+                )
             };
-            let bufs = |d: &'_ wgpu::Buffer| {
-                [
-                    &params_buf,
-                    d,
-                    &nodes_buf,
-                    &cand,
-                    &node_cell,
-                    &cursor,
-                    &start,
-                    &scratch,
-                    &sorted,
-                    &feat,
-                ]
-                .map(Clone::clone)
-            };
-            let (d0, d1, d2) = (phase(0), phase(1), phase(2));
-            self.dispatch(enc, k, n, &bufs(&d0).each_ref())?;
-            enc.copy_buffer_to_buffer(&cursor, 0, &start, 0, cells_bytes);
-            self.encode_prefix_sum(enc, &start, n_cells + 1)?;
-            enc.copy_buffer_to_buffer(&start, 0, &cursor, 0, cells_bytes);
-            self.dispatch(enc, k, n, &bufs(&d1).each_ref())?;
-            self.dispatch(enc, k, n, &bufs(&d2).each_ref())?;
-            Ok(())
+            phase(rec, 0)?;
+            rec.copy(&cursor, 0, &start, 0, cells_bytes);
+            rec.prefix_sum(&start, n_cells + 1)?;
+            rec.copy(&start, 0, &cursor, 0, cells_bytes);
+            phase(rec, 1)?;
+            phase(rec, 2)?;
+            rec.read_back::<u32>(&node_cell, 0, n as usize)
         })?;
         // Phase 2 marks the nodes it could not place.
-        let cells: Vec<u32> = self.read(&node_cell, n as usize, "feature_grid read-back")?;
+        let cells = readback.take(cells)?;
         let complete = cells.iter().all(|&c| c != u32::MAX);
         let grid = GpuGrid {
             params: p,
-            params_buf,
             start,
             sorted,
             feat,
@@ -165,157 +168,21 @@ impl Gpu {
         self.read_feature_grid(&grid)
     }
 
-    /// Records `range_match` for samples `begin..begin + n` of `samples`,
-    /// writing their counts (and status) at the same indices of `counts`
-    /// (and `status`).
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn encode_range_match(
-        &self,
-        enc: &mut wgpu::CommandEncoder,
-        grid: &GpuGrid,
-        samples: &wgpu::Buffer,
-        counts: &wgpu::Buffer,
-        status: &wgpu::Buffer,
-        begin: u32,
-        n: u32,
-    ) -> Result<()> {
-        let d = self.uniform(&Dispatch {
-            n,
-            begin,
-            base: 0,
-            phase: 0,
-        });
-        let bufs = [
-            &grid.params_buf,
-            &d,
-            samples,
-            &grid.start,
-            &grid.feat,
-            counts,
-            status,
-        ];
-        self.dispatch(enc, &self.kernels.range_match, u64::from(n), &bufs)
-    }
-
-    /// Records `vote` for samples `begin..begin + n`, whose votes start at
-    /// `offsets[begin] = base` and are written from `votes[0]`.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn encode_vote(
-        &self,
-        enc: &mut wgpu::CommandEncoder,
-        grid: &GpuGrid,
-        samples: &wgpu::Buffer,
-        offsets: &wgpu::Buffer,
-        votes: &wgpu::Buffer,
-        status: &wgpu::Buffer,
-        begin: u32,
-        n: u32,
-        base: u32,
-    ) -> Result<()> {
-        let d = self.uniform(&Dispatch {
-            n,
-            begin,
-            base,
-            phase: 0,
-        });
-        let bufs = [
-            &grid.params_buf,
-            &d,
-            samples,
-            &grid.start,
-            &grid.sorted,
-            &grid.feat,
-            &grid.nodes,
-            offsets,
-            votes,
-            status,
-        ];
-        self.dispatch(enc, &self.kernels.vote, u64::from(n), &bufs)
-    }
-
-    /// Records `grid_count` (its six phases and two prefix sums) and
-    /// `compact` for `n_votes` votes of `n_windows` windows whose tables
-    /// have `n_slots` slots in all.
-    pub(crate) fn encode_grid_count(
-        &self,
-        enc: &mut wgpu::CommandEncoder,
-        grid: &GpuVoteGrid,
-        b: &CountBuffers<'_>,
-        n_votes: u32,
-        n_windows: u32,
-        n_slots: u32,
-    ) -> Result<()> {
-        let cp = self.uniform(&CountParams {
-            n_windows,
-            n_votes,
-            ..grid.params
-        });
-        let run = |enc: &mut wgpu::CommandEncoder, phase: u32, n: u32| -> Result<()> {
-            let d = self.uniform(&Dispatch {
-                n,
-                begin: 0,
-                base: 0,
-                phase,
-            });
-            let bufs = [
-                &cp,
-                &d,
-                b.votes,
-                b.windows,
-                b.table,
-                &grid.thresholds,
-                b.cell_start,
-                b.by_cell,
-                b.flags,
-            ];
-            self.dispatch(enc, &self.kernels.grid_count, u64::from(n), &bufs)
-        };
-        if n_votes > 0 {
-            run(enc, 0, n_votes)?;
-            run(enc, 1, n_slots)?;
-            self.encode_prefix_sum(enc, b.cell_start, n_slots + 1)?;
-            for phase in 2..=5 {
-                run(enc, phase, n_votes)?;
-            }
-        }
-        self.encode_prefix_sum(enc, b.flags, n_votes + 1)?;
-        let compact = |enc: &mut wgpu::CommandEncoder, phase: u32, n: u32| -> Result<()> {
-            let d = self.uniform(&Dispatch {
-                n,
-                begin: 0,
-                base: 0,
-                phase,
-            });
-            let bufs = [
-                &cp,
-                &d,
-                b.votes,
-                b.flags,
-                b.windows,
-                b.cell_start,
-                b.compact,
-                b.window_kept,
-            ];
-            self.dispatch(enc, &self.kernels.compact, u64::from(n), &bufs)
-        };
-        compact(enc, 0, n_votes)?;
-        compact(enc, 1, n_windows + 1)
-    }
-
     /// Runs `range_match` on the GPU: the match count of every sample.
     pub fn range_match(&self, grid: &GpuGrid, samples: &[Sample]) -> Result<Vec<u32>> {
         let n = u32::try_from(samples.len()).map_err(|_| Error::Gpu("too many samples".into()))?;
         let samples_buf = self.upload("samples", samples);
         let counts = self.storage("counts", (u64::from(n) + 1) * 4);
         let status = self.storage("status", u64::from(n) * 4);
-        self.run("range_match", |enc| {
-            self.encode_range_match(enc, grid, &samples_buf, &counts, &status, 0, n)
+        let ((st, ct), rb) = self.submit("range_match", None, |rec| {
+            rec.encode_range_match(grid, &samples_buf, &counts, &status, 0, n)?;
+            Ok((
+                rec.read_back::<u32>(&status, 0, samples.len())?,
+                rec.read_back::<u32>(&counts, 0, samples.len())?,
+            ))
         })?;
-        check_status(
-            &self.read(&status, samples.len(), "range_match read-back")?,
-            "range_match",
-        )?;
-        self.read(&counts, samples.len(), "range_match read-back")
+        check_status(&rb.take(st)?, "range_match")?;
+        rb.take(ct)
     }
 
     /// Runs `vote` on the GPU; `offsets` as for [`super::vote::vote`].
@@ -332,9 +199,8 @@ impl Gpu {
         let offsets_buf = self.upload("offsets", offsets);
         let votes = self.storage("votes", u64::from(total) * 20);
         let status = self.storage("status", u64::from(n) * 4);
-        self.run("vote", |enc| {
-            self.encode_vote(
-                enc,
+        let ((st, vt), rb) = self.submit("vote", None, |rec| {
+            rec.encode_vote(
                 grid,
                 &samples_buf,
                 &offsets_buf,
@@ -343,13 +209,14 @@ impl Gpu {
                 0,
                 n,
                 base,
-            )
+            )?;
+            Ok((
+                rec.read_back::<u32>(&status, 0, samples.len())?,
+                rec.read_back::<Vote>(&votes, 0, total as usize)?,
+            ))
         })?;
-        check_status(
-            &self.read(&status, samples.len(), "vote read-back")?,
-            "vote",
-        )?;
-        self.read(&votes, total as usize, "vote read-back")
+        check_status(&rb.take(st)?, "vote")?;
+        rb.take(vt)
     }
 
     /// Uploads the vote grid's thresholds.
@@ -407,17 +274,20 @@ impl Gpu {
             compact: &compact,
             window_kept: &window_kept,
         };
-        self.run("grid_count", |enc| {
-            self.encode_grid_count(enc, &vg, &bufs, n_votes, n_windows, n_slots)
+        let ((kt, ft), rb) = self.submit("grid_count", None, |rec| {
+            rec.encode_grid_count(&vg, &bufs, n_votes, n_windows, n_slots)?;
+            Ok((
+                rec.read_back::<u32>(&window_kept, 0, n_windows as usize + 2)?,
+                rec.read_back::<u32>(&flags, 0, n_votes as usize + 1)?,
+            ))
         })?;
-        let kept: Vec<u32> =
-            self.read(&window_kept, n_windows as usize + 2, "grid_count read-back")?;
+        let kept = rb.take(kt)?;
         if kept[n_windows as usize + 1] != 0 {
             return Err(Error::Gpu(
                 "grid_count: a hash-table insertion failed".into(),
             ));
         }
-        let scan: Vec<u32> = self.read(&flags, n_votes as usize + 1, "grid_count read-back")?;
+        let scan = rb.take(ft)?;
         let total = kept[n_windows as usize];
         Ok(GridCountOutput {
             keep: scan.windows(2).map(|w| w[1] - w[0]).collect(),
@@ -430,11 +300,173 @@ impl Gpu {
     pub fn prefix_sum(&self, data: &[u32]) -> Result<Vec<u32>> {
         let n = u32::try_from(data.len()).map_err(|_| Error::Gpu("too many items".into()))?;
         let buf = self.upload("scan data", data);
-        self.run("prefix_sum", |enc| {
-            self.encode_prefix_sum(enc, &buf, n)?;
-            Ok(())
+        let (pending, rb) = self.submit("prefix_sum", None, |rec| {
+            rec.prefix_sum(&buf, n)?;
+            rec.read_back::<u32>(&buf, 0, data.len())
         })?;
-        self.read(&buf, data.len(), "prefix_sum read-back")
+        rb.take(pending)
+    }
+}
+
+impl Recorder<'_> {
+    /// Records `range_match` for samples `begin..begin + n` of `samples`,
+    /// writing their counts (and status) at the same indices of `counts`
+    /// (and `status`).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn encode_range_match(
+        &mut self,
+        grid: &GpuGrid,
+        samples: &wgpu::Buffer,
+        counts: &wgpu::Buffer,
+        status: &wgpu::Buffer,
+        begin: u32,
+        n: u32,
+    ) -> Result<()> {
+        let d = Dispatch {
+            n,
+            begin,
+            base: 0,
+            phase: 0,
+        };
+        let binds = [
+            Bind::uniform("grid", &grid.params),
+            Bind::uniform("d", &d),
+            Bind::storage("samples", samples),
+            Bind::storage("start", &grid.start),
+            Bind::storage("feat", &grid.feat),
+            Bind::storage("counts", counts),
+            Bind::storage("status", status),
+        ];
+        let gpu = self.gpu();
+        self.dispatch(&gpu.kernels.range_match, u64::from(n), &binds)
+    }
+
+    /// Records `vote` for samples `begin..begin + n`, whose votes start at
+    /// `offsets[begin] = base` and are written from `votes[0]`.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn encode_vote(
+        &mut self,
+        grid: &GpuGrid,
+        samples: &wgpu::Buffer,
+        offsets: &wgpu::Buffer,
+        votes: &wgpu::Buffer,
+        status: &wgpu::Buffer,
+        begin: u32,
+        n: u32,
+        base: u32,
+    ) -> Result<()> {
+        let d = Dispatch {
+            n,
+            begin,
+            base,
+            phase: 0,
+        };
+        let binds = [
+            Bind::uniform("grid", &grid.params),
+            Bind::uniform("d", &d),
+            Bind::storage("samples", samples),
+            Bind::storage("start", &grid.start),
+            Bind::storage("grid_nodes", &grid.sorted),
+            Bind::storage("feat", &grid.feat),
+            Bind::storage("nodes", &grid.nodes),
+            Bind::storage("offsets", offsets),
+            Bind::storage("votes", votes),
+            Bind::storage("status", status),
+        ];
+        let gpu = self.gpu();
+        self.dispatch(&gpu.kernels.vote, u64::from(n), &binds)
+    }
+
+    /// Records `grid_count` (its six phases and two prefix sums) and
+    /// `compact` for `n_votes` votes of `n_windows` windows whose tables
+    /// have `n_slots` slots in all.
+    pub(crate) fn encode_grid_count(
+        &mut self,
+        grid: &GpuVoteGrid,
+        b: &CountBuffers<'_>,
+        n_votes: u32,
+        n_windows: u32,
+        n_slots: u32,
+    ) -> Result<()> {
+        let cp = CountParams {
+            n_windows,
+            n_votes,
+            ..grid.params
+        };
+        let count = |rec: &mut Recorder<'_>, phase: u32, n: u32| -> Result<()> {
+            let d = pass(n, phase);
+            let binds = [
+                Bind::uniform("cp", &cp),
+                Bind::uniform("d", &d),
+                Bind::storage("votes", b.votes),
+                Bind::storage("windows", b.windows),
+                Bind::storage("table", b.table),
+                Bind::storage("thresholds", &grid.thresholds),
+                Bind::storage("cell_start", b.cell_start),
+                Bind::storage("by_cell", b.by_cell),
+                Bind::storage("flags", b.flags),
+            ];
+            let gpu = rec.gpu();
+            rec.dispatch(&gpu.kernels.grid_count, u64::from(n), &binds)
+        };
+        if n_votes > 0 {
+            count(self, 0, n_votes)?;
+            count(self, 1, n_slots)?;
+            self.prefix_sum(b.cell_start, n_slots + 1)?;
+            for phase in 2..=5 {
+                count(self, phase, n_votes)?;
+            }
+        }
+        self.prefix_sum(b.flags, n_votes + 1)?;
+        let compact = |rec: &mut Recorder<'_>, phase: u32, n: u32| -> Result<()> {
+            let d = pass(n, phase);
+            let binds = [
+                Bind::uniform("cp", &cp),
+                Bind::uniform("d", &d),
+                Bind::storage("votes", b.votes),
+                Bind::storage("flags", b.flags),
+                Bind::storage("windows", b.windows),
+                Bind::storage("cell_start", b.cell_start),
+                Bind::storage("compact", b.compact),
+                Bind::storage("window_kept", b.window_kept),
+            ];
+            let gpu = rec.gpu();
+            rec.dispatch(&gpu.kernels.compact, u64::from(n), &binds)
+        };
+        compact(self, 0, n_votes)?;
+        compact(self, 1, n_windows + 1)
+    }
+
+    /// Records an exclusive prefix sum of the first `n` u32 of `data`
+    /// (`shaders/prefix_sum.wgsl`, recursively over the block sums, whose
+    /// buffers the lane keeps).
+    pub(crate) fn prefix_sum(&mut self, data: &wgpu::Buffer, n: u32) -> Result<()> {
+        self.prefix_sum_level(data, n, 0)
+    }
+
+    fn prefix_sum_level(&mut self, data: &wgpu::Buffer, n: u32, level: usize) -> Result<()> {
+        if n == 0 {
+            return Ok(());
+        }
+        let block = super::layout::SCAN_BLOCK;
+        let blocks = n.div_ceil(block);
+        let sums = self.scan_scratch(level, u64::from(blocks) * 4);
+        let gpu = self.gpu();
+        let k = &gpu.kernels.prefix_sum;
+        let binds = |d| {
+            [
+                Bind::uniform("d", d),
+                Bind::storage("data", data),
+                Bind::storage("sums", &sums),
+            ]
+        };
+        let (first, second) = (pass(n, 0), pass(n, 1));
+        self.dispatch_workgroups(k, u64::from(blocks), &binds(&first))?;
+        if blocks > 1 {
+            self.prefix_sum_level(&sums, blocks, level + 1)?;
+            self.dispatch_workgroups(k, u64::from(blocks), &binds(&second))?;
+        }
+        Ok(())
     }
 }
 
