@@ -41,8 +41,8 @@ fn main() {
                 continue;
             }
         };
-        if !module.entry_points.iter().any(|ep| ep.name == "main") {
-            errors.push(format!("{name}: no entry point named `main`"));
+        if module.entry_points.is_empty() {
+            errors.push(format!("{name}: no entry point"));
         }
         let mut validator = naga::valid::Validator::new(
             naga::valid::ValidationFlags::all(),

@@ -2,9 +2,9 @@
 // order (count → prefix sum → write), and each window's first kept vote.
 // CPU mirror: `gpu::grid_count::compact`.
 //
-// phase 0 (per vote): flags is the exclusive prefix sum of the keep flags;
+// phase 0 (compact_votes, per vote): flags is the exclusive prefix sum of the keep flags;
 //                     a kept vote v goes to compact[flags[v]].
-// phase 1 (per window, and one past the last): window_kept[w] = first kept
+// phase 1 (window_counts, per window, and one past the last): window_kept[w] = first kept
 //                     vote of window w; window_kept[n_windows + 1] = the
 //                     error word of grid_count.
 
@@ -17,28 +17,37 @@
 @group(0) @binding(6) var<storage, read_write> compact: array<Vote>;
 @group(0) @binding(7) var<storage, read_write> window_kept: array<u32>;
 
+// Per vote: a kept vote copied to its place.
 @compute @workgroup_size(256)
-fn main(
+fn compact_votes(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
 ) {
-    let idx = flat_index(wid, nwg, lid);
-    if idx >= d.n {
+    let v = flat_index(wid, nwg, lid);
+    let n_votes = min(cp.n_votes, arrayLength(&flags) - 1u);
+    if v >= d.n || v >= n_votes || v >= arrayLength(&votes) {
+        return;
+    }
+    let at = flags[v];
+    if flags[v + 1u] != at && at < arrayLength(&compact) {
+        compact[at] = votes[v];
+    }
+}
+
+// Per window (and one past the last): its first kept vote; invocation 0
+// also copies the error word.
+@compute @workgroup_size(256)
+fn window_counts(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let w = flat_index(wid, nwg, lid);
+    if w >= d.n {
         return;
     }
     let n_votes = min(cp.n_votes, arrayLength(&flags) - 1u);
-    if d.phase == 0u {
-        let v = idx;
-        if v < n_votes && v < arrayLength(&votes) {
-            let at = flags[v];
-            if flags[v + 1u] != at && at < arrayLength(&compact) {
-                compact[at] = votes[v];
-            }
-        }
-        return;
-    }
-    let w = idx;
     if w <= cp.n_windows && 2u * w < arrayLength(&windows) && w < arrayLength(&window_kept) {
         window_kept[w] = flags[min(windows[2u * w], n_votes)];
     }

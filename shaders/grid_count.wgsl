@@ -7,7 +7,10 @@
 // hash of the cell (two cells with the same hash share a slot: a slot then
 // holds both cells' votes, which only adds candidates to examine).
 //
-// phase 0 (per vote): count the vote in its cell's slot.
+// Each phase is its own entry point (count_votes, cell_sizes, sort_by_cell,
+// mark_core, mark_kept, keep_flags), dispatched in this order:
+// phase 0 (per vote): find the vote's window once (vote_window); count the
+//                     vote in its cell's slot.
 // phase 1 (per slot): cell_start[s] = the slot's count; the count is reset.
 // The host turns cell_start into its exclusive prefix sum (prefix_sum), then
 // phase 2 (per vote): write the vote's index into its slot's range of
@@ -42,6 +45,8 @@
 @group(0) @binding(7) var<storage, read_write> by_cell: array<u32>;
 // n_votes + 1 entries.
 @group(0) @binding(8) var<storage, read_write> flags: array<atomic<u32>>;
+// n_votes entries: each vote's window (phase 0 finds it, the others read it).
+@group(0) @binding(9) var<storage, read_write> vote_window: array<u32>;
 
 const NONE: u32 = 0xffffffffu;
 // A lookup that gave up (a probe chain longer than MAX_PROBES).
@@ -200,147 +205,233 @@ fn fail() {
     cell_start[min(n_slots + 1u, arrayLength(&cell_start) - 1u)] = 1u;
 }
 
+// The vote an invocation works on, with its window's table and its cell.
+struct At {
+    ok: bool,
+    v: u32,
+    toff: u32,
+    size: u32,
+    me: Vote,
+    cell: vec4<i32>,
+    key: u32,
+}
+
+// The vote of invocation `idx` of a per-vote phase (ok is false when there
+// is none, or its window has no table). `w` is its window.
+fn vote_at(idx: u32, w: u32) -> At {
+    var at: At;
+    at.ok = false;
+    at.v = idx;
+    // w < n_windows and windows has 2·n_windows + 2 entries (is_vote).
+    at.toff = windows[2u * w + 1u];
+    at.size = windows[2u * w + 3u] - at.toff;
+    if at.size == 0u {
+        return at;
+    }
+    at.me = votes[idx];
+    at.cell = vote_cell(at.me);
+    at.key = cell_key(at.cell);
+    at.ok = true;
+    return at;
+}
+
+// Whether `idx` is a vote of this dispatch (flags has at least n_votes + 1
+// entries; the pool may hold more).
+fn is_vote(idx: u32) -> bool {
+    let n_votes = min(cp.n_votes, arrayLength(&flags) - 1u);
+    return idx < d.n && cp.n_windows > 0u && 2u * cp.n_windows + 1u < arrayLength(&windows)
+        && idx < n_votes && idx < arrayLength(&votes) && idx < arrayLength(&vote_window);
+}
+
+// The window of vote `idx`, found by phase 0.
+fn window_of(idx: u32) -> u32 {
+    return min(vote_window[idx], cp.n_windows - 1u);
+}
+
+// phase 0, per vote: its window, and its count in its cell's slot.
 @compute @workgroup_size(256)
-fn main(
+fn count_votes(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
 ) {
     let idx = flat_index(wid, nwg, lid);
-    if idx >= d.n || cp.n_windows == 0u || 2u * cp.n_windows + 1u >= arrayLength(&windows) {
+    if !is_vote(idx) {
         return;
     }
-    if d.phase == 1u {
-        // Per slot.
-        if idx + 1u < arrayLength(&cell_start) && idx < arrayLength(&table) {
-            cell_start[idx] = atomicLoad(&table[idx].count);
-            atomicStore(&table[idx].count, 0u);
+    let w = find_window(idx);
+    vote_window[idx] = w;
+    let at = vote_at(idx, w);
+    if !at.ok {
+        return;
+    }
+    let mask = at.size - 1u;
+    var slot = at.key & mask;
+    // A table at most half full has a free slot within `size` probes;
+    // `done` stays false only when the loop was cut short.
+    var done = false;
+    for (var tries = 0u; tries < 4u * at.size + 64u; tries++) {
+        if at.toff + slot >= arrayLength(&table) {
+            break;
         }
-        return;
-    }
-    // Per vote. flags has at least n_votes + 1 entries (the pool may hold more).
-    let n_votes = min(cp.n_votes, arrayLength(&flags) - 1u);
-    let v = idx;
-    if v >= n_votes || v >= arrayLength(&votes) {
-        return;
-    }
-    let w = find_window(v);
-    let toff = windows[2u * w + 1u];
-    let size = windows[2u * w + 3u] - toff;
-    if size == 0u {
-        return;
-    }
-    let me = votes[v];
-    let cell = vote_cell(me);
-    let key = cell_key(cell);
-    if d.phase == 0u {
-        let mask = size - 1u;
-        var slot = key & mask;
-        // A table at most half full has a free slot within `size` probes;
-        // `done` stays false only when the loop was cut short.
-        var done = false;
-        for (var tries = 0u; tries < 4u * size + 64u; tries++) {
-            if toff + slot >= arrayLength(&table) {
-                break;
-            }
-            let r = atomicCompareExchangeWeak(&table[toff + slot].key, EMPTY, key);
-            if r.exchanged || r.old_value == key {
-                done = true;
-                break;
-            }
-            if r.old_value != EMPTY {
-                slot = (slot + 1u) & mask;
-            }
-            // else: a spurious failure of the weak exchange; try the same slot.
+        let r = atomicCompareExchangeWeak(&table[at.toff + slot].key, EMPTY, at.key);
+        if r.exchanged || r.old_value == at.key {
+            done = true;
+            break;
         }
-        if done {
-            atomicAdd(&table[toff + slot].count, 1u);
-        } else {
-            fail();
+        if r.old_value != EMPTY {
+            slot = (slot + 1u) & mask;
         }
+        // else: a spurious failure of the weak exchange; try the same slot.
+    }
+    if done {
+        atomicAdd(&table[at.toff + slot].count, 1u);
+    } else {
+        fail();
+    }
+}
+
+// phase 1, per slot: the cell's size, and its count reset.
+@compute @workgroup_size(256)
+fn cell_sizes(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let idx = flat_index(wid, nwg, lid);
+    if idx >= d.n || idx + 1u >= arrayLength(&cell_start) || idx >= arrayLength(&table) {
         return;
     }
-    if d.phase == 2u {
-        let own = lookup(toff, size, key);
-        if own >= UNSURE {
-            fail();
-            return;
-        }
-        let at = cell_start[own] + atomicAdd(&table[own].count, 1u);
-        if at < arrayLength(&by_cell) {
-            by_cell[at] = v;
-        }
+    cell_start[idx] = atomicLoad(&table[idx].count);
+    atomicStore(&table[idx].count, 0u);
+}
+
+// phase 2, per vote: its index in its cell's range of by_cell.
+@compute @workgroup_size(256)
+fn sort_by_cell(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let idx = flat_index(wid, nwg, lid);
+    if !is_vote(idx) {
         return;
     }
-    if d.phase == 5u {
-        let own = lookup(toff, size, key);
-        let all = own < UNSURE && (atomicLoad(&table[own].count) & KEEP_ALL) != 0u;
-        let f = atomicLoad(&flags[v]);
-        atomicStore(&flags[v], select(0u, 1u, (f & KEEP) != 0u || all));
+    let at = vote_at(idx, window_of(idx));
+    if !at.ok {
         return;
     }
-    // phase 4: only CORE votes push (most votes stop here).
-    if d.phase == 4u && (atomicLoad(&flags[v]) & CORE) == 0u {
+    let own = lookup(at.toff, at.size, at.key);
+    if own >= UNSURE {
+        fail();
         return;
     }
-    // The neighbour cells' slots (NONE when absent) and their total size.
-    var slots: array<u32, 81>;
-    var total = 0u;
-    var unsure = false;
+    let p = cell_start[own] + atomicAdd(&table[own].count, 1u);
+    if p < arrayLength(&by_cell) {
+        by_cell[p] = idx;
+    }
+}
+
+// The neighbour cells' slots of a vote (NONE when absent), their total
+// size, and whether a lookup gave up.
+struct Around {
+    slots: array<u32, 81>,
+    total: u32,
+    unsure: bool,
+}
+
+fn around(at: At) -> Around {
+    var a: Around;
+    a.total = 0u;
+    a.unsure = false;
     for (var t = 0u; t < 81u; t++) {
-        slots[t] = NONE;
+        a.slots[t] = NONE;
         if !offset_used(t) {
             continue;
         }
-        let slot = lookup(toff, size, cell_key(neighbour(cell, t)));
+        let slot = lookup(at.toff, at.size, cell_key(neighbour(at.cell, t)));
         if slot == UNSURE {
-            unsure = true;
+            a.unsure = true;
         } else if slot != NONE && slot + 1u < arrayLength(&cell_start) {
-            slots[t] = slot;
-            total += cell_start[slot + 1u] - cell_start[slot];
+            a.slots[t] = slot;
+            a.total += cell_start[slot + 1u] - cell_start[slot];
         }
     }
-    if d.phase == 3u {
-        // Not enough votes around to be core: decided without a scan.
-        if !unsure && total < cp.min_pts {
-            return;
-        }
-        var found = 0u;
-        var visited = 0u;
-        // Undecided (conservatively CORE) beyond the budget. The scan stops
-        // early only on success, so the outcome does not depend on the order
-        // of the votes inside a cell.
-        if !unsure && total <= cp.budget {
-            for (var t = 0u; t < 81u && found < cp.min_pts; t++) {
-                let slot = slots[t];
-                if slot == NONE {
-                    continue;
-                }
-                let b = min(cell_start[slot + 1u], arrayLength(&by_cell));
-                for (var p = cell_start[slot]; p < b && found < cp.min_pts; p++) {
-                    visited++;
-                    if near(me, votes[min(by_cell[p], arrayLength(&votes) - 1u)]) {
-                        found++;
-                    }
+    return a;
+}
+
+// phase 3, per vote: CORE | KEEP when it may be core.
+@compute @workgroup_size(256)
+fn mark_core(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let idx = flat_index(wid, nwg, lid);
+    if !is_vote(idx) {
+        return;
+    }
+    let at = vote_at(idx, window_of(idx));
+    if !at.ok {
+        return;
+    }
+    let a = around(at);
+    // Not enough votes around to be core: decided without a scan.
+    if !a.unsure && a.total < cp.min_pts {
+        return;
+    }
+    var found = 0u;
+    var visited = 0u;
+    // Undecided (conservatively CORE) beyond the budget. The scan stops
+    // early only on success, so the outcome does not depend on the order
+    // of the votes inside a cell.
+    if !a.unsure && a.total <= cp.budget {
+        for (var t = 0u; t < 81u && found < cp.min_pts; t++) {
+            let slot = a.slots[t];
+            if slot == NONE {
+                continue;
+            }
+            let b = min(cell_start[slot + 1u], arrayLength(&by_cell));
+            for (var p = cell_start[slot]; p < b && found < cp.min_pts; p++) {
+                visited++;
+                if near(at.me, votes[min(by_cell[p], arrayLength(&votes) - 1u)]) {
+                    found++;
                 }
             }
         }
-        // A scan cut short by the implementation is undecided, not a miss.
-        if found >= cp.min_pts || unsure || total > cp.budget || visited != total {
-            atomicOr(&flags[v], CORE | KEEP);
-        }
+    }
+    // A scan cut short by the implementation is undecided, not a miss.
+    if found >= cp.min_pts || a.unsure || a.total > cp.budget || visited != a.total {
+        atomicOr(&flags[idx], CORE | KEEP);
+    }
+}
+
+// phase 4, per CORE vote: KEEP its neighbours, or KEEP_ALL their cells.
+@compute @workgroup_size(256)
+fn mark_kept(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let idx = flat_index(wid, nwg, lid);
+    // Only CORE votes push (most votes stop here).
+    if !is_vote(idx) || (atomicLoad(&flags[idx]) & CORE) == 0u {
         return;
     }
-    // phase 4
-    if unsure {
+    let at = vote_at(idx, window_of(idx));
+    if !at.ok {
+        return;
+    }
+    let a = around(at);
+    if a.unsure {
         // A neighbour cell could not be found: its votes cannot be marked.
         fail();
         return;
     }
     var visited = 0u;
-    if total <= cp.budget {
+    if a.total <= cp.budget {
         for (var t = 0u; t < 81u; t++) {
-            let slot = slots[t];
+            let slot = a.slots[t];
             if slot == NONE {
                 continue;
             }
@@ -348,17 +439,38 @@ fn main(
             for (var p = cell_start[slot]; p < b; p++) {
                 visited++;
                 let u = min(by_cell[p], arrayLength(&votes) - 1u);
-                if near(me, votes[u]) {
+                if near(at.me, votes[u]) {
                     atomicOr(&flags[u], KEEP);
                 }
             }
         }
     }
-    if total > cp.budget || visited != total {
+    if a.total > cp.budget || visited != a.total {
         for (var t = 0u; t < 81u; t++) {
-            if slots[t] != NONE {
-                atomicOr(&table[slots[t]].count, KEEP_ALL);
+            if a.slots[t] != NONE {
+                atomicOr(&table[a.slots[t]].count, KEEP_ALL);
             }
         }
     }
+}
+
+// phase 5, per vote: flags[v] = 1 when KEEP or in a KEEP_ALL cell, else 0.
+@compute @workgroup_size(256)
+fn keep_flags(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let idx = flat_index(wid, nwg, lid);
+    if !is_vote(idx) {
+        return;
+    }
+    let at = vote_at(idx, window_of(idx));
+    if !at.ok {
+        return;
+    }
+    let own = lookup(at.toff, at.size, at.key);
+    let all = own < UNSURE && (atomicLoad(&table[own].count) & KEEP_ALL) != 0u;
+    let f = atomicLoad(&flags[idx]);
+    atomicStore(&flags[idx], select(0u, 1u, (f & KEEP) != 0u || all));
 }

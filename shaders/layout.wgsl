@@ -55,6 +55,19 @@ struct GridParams {
     zero: u32,
 }
 
+// Most feature-grid levels (gpu::feature_grid::MAX_LEVELS).
+const MAX_LEVELS: u32 = 16u;
+
+// The level of the feature grid a sample is matched in (`sample_level` in
+// range_match.wgsl and vote.wgsl): its geometry, where its cells begin in the
+// concatenated `start` array, and where its entries begin in the
+// concatenated node and feature arrays.
+struct Level {
+    grid: GridParams,
+    start_base: u32,
+    node_base: u32,
+}
+
 // What one dispatch works on (src/gpu/layout.rs Dispatch).
 struct Dispatch {
     // Number of items (invocations that do work).
@@ -63,8 +76,8 @@ struct Dispatch {
     begin: u32,
     // A value subtracted from output offsets (the first output of the range).
     base: u32,
-    // Which pass of a multi-pass stage to run.
-    phase: u32,
+    // Padding to 16 bytes (each pass of a stage has its own entry point).
+    pad: u32,
 }
 
 // The vote grid of the grid_count stage (src/gpu/layout.rs CountParams).
@@ -126,17 +139,32 @@ fn feature_coord(f: f32, lo: f32, inv_cell: f32, n: u32) -> i32 {
     return i32(floor(clamp((f - lo) * inv_cell, -2.0, f32(n) + 1.0)));
 }
 
-// The 3×3 block of feature-grid cells around a sample's feature, clipped to
-// the grid, as (x0, x1, y0, y1) inclusive; empty when x0 > x1 or y0 > y1
-// (gpu::feature_grid::neighbour_box). Every node within `grid.reach` of the
-// feature lies in it (see gpu::feature_grid for the rounding argument).
-fn neighbour_box(fxy: f32, fz: f32, grid: GridParams) -> vec4<i32> {
-    let cx = feature_coord(fxy, grid.lo_x, grid.inv_cell, grid.nx);
-    let cy = feature_coord(fz, grid.lo_y, grid.inv_cell, grid.ny);
-    return vec4<i32>(
-        max(cx - 1, 0),
-        min(cx + 1, i32(grid.nx) - 1),
-        max(cy - 1, 0),
-        min(cy + 1, i32(grid.ny) - 1),
-    );
+// The block of feature-grid cells that can hold a match of a sample of radius
+// `delta`, clipped to the grid, as (x0, x1, y0, y1) inclusive; empty when
+// x0 > x1 or y0 > y1 (gpu::feature_grid::neighbour_box, the same f32
+// operations): the sample's cell and the neighbouring columns and rows it
+// lies within `delta` of, so at most 3×3 cells. Every node within `delta` of
+// the feature lies in it (see gpu::feature_grid for the rounding argument).
+fn neighbour_box(fxy: f32, fz: f32, delta: f32, grid: GridParams) -> vec4<i32> {
+    let r = reach_in_cells(delta, grid);
+    let x = feature_span(fxy, grid.lo_x, grid.inv_cell, grid.nx, r);
+    let y = feature_span(fz, grid.lo_y, grid.inv_cell, grid.ny, r);
+    return vec4<i32>(x.x, x.y, y.x, y.y);
+}
+
+// The columns (or rows) of `neighbour_box` along one feature axis.
+fn feature_span(f: f32, lo: f32, inv_cell: f32, n: u32, r: f32) -> vec2<i32> {
+    let u = clamp((f - lo) * inv_cell, -2.0, f32(n) + 1.0);
+    let c = floor(u);
+    let lower = select(0, 1, u - c <= r);
+    let upper = select(0, 1, c + 1.0 - u <= r);
+    return vec2<i32>(max(i32(c) - lower, 0), min(i32(c) + upper, i32(n) - 1));
+}
+
+// `delta` in cell units, raised so that rounding can only make the block
+// larger (gpu::feature_grid::reach_in_cells); products kept apart as in the
+// mirror.
+fn reach_in_cells(delta: f32, grid: GridParams) -> f32 {
+    let cells = opaque(delta * grid.inv_cell, grid.zero);
+    return opaque(cells * 1.0001, grid.zero) + f32(max(grid.nx, grid.ny) + 2u) * 9.5367431640625e-7;
 }

@@ -1,7 +1,12 @@
 // Stage range_match (count pass): for every sample, the number of map nodes
 // whose feature matches it (`features::is_match`), found among the nodes of
-// the 3×3 feature-grid cells around the sample's feature.
+// the 3×3 feature-grid cells around the sample's feature, in the grid level
+// its δ picks (`sample_level`).
 // CPU mirror: `gpu::range_match::range_match`.
+//
+// The levels' arrays are concatenated: level k's cells start at
+// `sample_level(..).start_base` in `start`, whose values count from the
+// level's first entry, `k · n_grid`, in `feat`.
 //
 // The emit pass is the vote stage, which visits the same cells in node order.
 //
@@ -10,13 +15,31 @@
 // finish gets bit 0 of `status`, and the host localizes its window on the
 // CPU path instead.
 
-@group(0) @binding(0) var<uniform> grid: GridParams;
+@group(0) @binding(0) var<uniform> levels: array<GridParams, MAX_LEVELS>;
 @group(0) @binding(1) var<uniform> d: Dispatch;
 @group(0) @binding(2) var<storage, read> samples: array<Sample>;
 @group(0) @binding(3) var<storage, read> start: array<u32>;
 @group(0) @binding(4) var<storage, read> feat: array<vec2<f32>>;
 @group(0) @binding(5) var<storage, read_write> counts: array<u32>;
 @group(0) @binding(6) var<storage, read_write> status: array<u32>;
+
+// The level a sample of radius `delta` is matched in: the finest whose reach
+// is at least δ (unused levels have reach −1), with where its cells and
+// entries begin. The same function is in vote.wgsl (a function cannot take
+// the uniform array by pointer); CPU mirror: `gpu::feature_grid::level_of`.
+fn sample_level(delta: f32) -> Level {
+    var k = 0u;
+    for (var j = 1u; j < MAX_LEVELS; j++) {
+        if levels[j].reach >= delta {
+            k = j;
+        }
+    }
+    var start_base = 0u;
+    for (var j = 0u; j < k; j++) {
+        start_base += levels[j].nx * levels[j].ny + 1u;
+    }
+    return Level(levels[k], start_base, k * levels[0].n_grid);
+}
 
 @compute @workgroup_size(256)
 fn main(
@@ -40,21 +63,25 @@ fn main(
     // Samples that cannot match anything carry a negative δ (the host maps
     // NaN δ and unmatchable features to -1), as `FeatureIndex::matches`.
     if s.delta >= 0.0 {
-        let b = neighbour_box(s.fxy, s.fz, grid);
+        let lv = sample_level(s.delta);
+        let grid = lv.grid;
+        let b = neighbour_box(s.fxy, s.fz, s.delta, grid);
+        // Entries past the end of `feat` are never visited.
+        let n_feat = min(grid.n_grid, arrayLength(&feat) - min(lv.node_base, arrayLength(&feat)));
         if b.x <= b.y && b.z <= b.w {
             for (var x = b.x; x <= b.y; x++) {
                 // The cells (x, y0..=y1) are consecutive in the CSR.
-                let row = u32(x) * grid.ny;
+                let row = lv.start_base + u32(x) * grid.ny;
                 let c0 = row + u32(b.z);
                 let c1 = row + u32(b.w) + 1u;
                 if c1 >= arrayLength(&start) {
                     continue;
                 }
-                let g1 = min(start[c1], arrayLength(&feat));
+                let g1 = min(start[c1], n_feat);
                 expected += g1 - min(start[c0], g1);
                 for (var g = start[c0]; g < g1; g++) {
                     visited++;
-                    if is_match(s.fxy, s.fz, s.delta, feat[g], grid.zero) {
+                    if is_match(s.fxy, s.fz, s.delta, feat[lv.node_base + g], grid.zero) {
                         count++;
                     }
                 }

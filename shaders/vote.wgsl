@@ -1,5 +1,6 @@
 // Stage vote (emit pass of range_match): every sample's matches, found again
-// in the same 3×3 feature-grid cells with the same predicate, turned into
+// in the same 3×3 feature-grid cells of the same level (`sample_level`, as in
+// range_match.wgsl) with the same predicate, turned into
 // votes and written at the sample's offset from the count pass. A 9-way merge
 // of the cells' ascending node lists visits the candidates in increasing node
 // index, so the votes come out in the canonical (window, sample, node) order.
@@ -9,7 +10,7 @@
 // range_match.wgsl) or did not write exactly its count of votes gets bit 1
 // of `status`; the host then localizes its window on the CPU path.
 
-@group(0) @binding(0) var<uniform> grid: GridParams;
+@group(0) @binding(0) var<uniform> levels: array<GridParams, MAX_LEVELS>;
 // n: samples in this dispatch; begin: first sample; base: offsets[begin].
 @group(0) @binding(1) var<uniform> d: Dispatch;
 @group(0) @binding(2) var<storage, read> samples: array<Sample>;
@@ -33,6 +34,21 @@ fn cast_vote(s: Sample, n: MapNode, zero: u32) -> Vote {
     return Vote(n.px - rx, n.py - ry, n.pz - s.pz, c, sn);
 }
 
+// As in range_match.wgsl (CPU mirror: `gpu::feature_grid::level_of`).
+fn sample_level(delta: f32) -> Level {
+    var k = 0u;
+    for (var j = 1u; j < MAX_LEVELS; j++) {
+        if levels[j].reach >= delta {
+            k = j;
+        }
+    }
+    var start_base = 0u;
+    for (var j = 0u; j < k; j++) {
+        start_base += levels[j].nx * levels[j].ny + 1u;
+    }
+    return Level(levels[k], start_base, k * levels[0].n_grid);
+}
+
 @compute @workgroup_size(256)
 fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -51,7 +67,9 @@ fn main(
     if !(s.delta >= 0.0) {
         return;
     }
-    let b = neighbour_box(s.fxy, s.fz, grid);
+    let lv = sample_level(s.delta);
+    let grid = lv.grid;
+    let b = neighbour_box(s.fxy, s.fz, s.delta, grid);
     if b.x > b.y || b.z > b.w {
         return;
     }
@@ -62,16 +80,20 @@ fn main(
     var head = array<u32, 9>(NONE, NONE, NONE, NONE, NONE, NONE, NONE, NONE, NONE);
     var m = 0u;
     var expected = 0u;
-    let n_grid = arrayLength(&grid_nodes);
+    // This level's entries: grid_nodes[nb..nb + n_grid] (and feat likewise),
+    // clipped to the buffers.
+    let nb = lv.node_base;
+    let n_all = min(arrayLength(&grid_nodes), arrayLength(&feat));
+    let n_grid = min(grid.n_grid, n_all - min(nb, n_all));
     for (var x = b.x; x <= b.y; x++) {
         for (var y = b.z; y <= b.w; y++) {
-            let c = u32(x) * grid.ny + u32(y);
+            let c = lv.start_base + u32(x) * grid.ny + u32(y);
             if c + 1u < arrayLength(&start) {
                 let p = start[c];
                 let e = min(start[c + 1u], n_grid);
                 pos[m] = p;
                 end[m] = e;
-                head[m] = select(NONE, grid_nodes[min(p, n_grid - 1u)], p < e);
+                head[m] = select(NONE, grid_nodes[nb + min(p, n_grid - 1u)], p < e);
                 expected += e - min(p, e);
                 m++;
             }
@@ -98,9 +120,9 @@ fn main(
         visited++;
         let g = pos[bk];
         pos[bk] = g + 1u;
-        head[bk] = select(NONE, grid_nodes[min(g + 1u, n_grid - 1u)], g + 1u < end[bk]);
+        head[bk] = select(NONE, grid_nodes[nb + min(g + 1u, n_grid - 1u)], g + 1u < end[bk]);
         if best < arrayLength(&nodes) && out < out_end
-            && is_match(s.fxy, s.fz, s.delta, feat[g], grid.zero) {
+            && is_match(s.fxy, s.fz, s.delta, feat[nb + g], grid.zero) {
             votes[out] = cast_vote(s, nodes[best], grid.zero);
             out++;
         }

@@ -168,3 +168,29 @@ fn crowded_feature_cells_stay_exact() {
         assert_eq!(times.cpu_path_windows, windows.len(), "{times:?}");
     }
 }
+
+/// Issue C2: on a 10⁵-node map every window runs on the GPU, llvmpipe
+/// included (with one δmax-wide grid, a sample's cells held more nodes than
+/// llvmpipe's 65 535 loop iterations and 97 of 100 windows fell back to the
+/// CPU path), and the results equal the CPU path's.
+#[test]
+fn a_large_map_needs_no_cpu_fallback() {
+    let Some(gpu) = common::gpu() else { return };
+    let scene = maght::bench::scene(100_000, 1, &maght::Params::default(), 4).unwrap();
+    assert!(scene.localizer.nodes().len() > 90_000);
+    let windows = &scene.windows;
+    let cpu = scene.localizer.candidate_batch(windows);
+    let backend =
+        GpuLocalizer::with_gpu(&scene.localizer, gpu.clone(), GpuOptions::default()).unwrap();
+    let (results, times) = backend.candidates_timed(windows).unwrap();
+    common::assert_same_results(&results, &cpu);
+    assert_eq!(times.cpu_path_windows, 0, "{times:?}");
+    assert!(times.votes > 100_000, "{times:?}");
+    eprintln!(
+        "{} nodes, {} windows: {:.0} nodes scanned and {:.0} matched per sample",
+        scene.localizer.nodes().len(),
+        windows.len(),
+        times.nodes_scanned_per_sample,
+        times.matches_per_sample
+    );
+}

@@ -6,7 +6,7 @@ mod common;
 
 use common::clustered_windows;
 use maght::features::{FeatureIndex, matches_brute_force};
-use maght::gpu::feature_grid::{FeatureGrid, GridPlan, feature_grid, grid_plan};
+use maght::gpu::feature_grid::{FeatureLevels, GridPlan, LEVEL_RATIO, MAX_LEVELS, grid_plan};
 use maght::gpu::grid_count::{VoteGrid, compact, grid_count};
 use maght::gpu::layout::{CountParams, Dispatch, GridParams, Slot};
 use maght::gpu::prefix_sum::prefix_sum;
@@ -66,9 +66,9 @@ fn random_samples(r: &mut ChaCha8Rng, n: usize, delta_max: f32) -> Vec<Sample> {
         .collect()
 }
 
-fn plan_and_grid(nodes: &[MapNode], delta_max: f64) -> (GridPlan, FeatureGrid) {
-    let plan = grid_plan(nodes, delta_max);
-    let grid = feature_grid(nodes, &plan);
+fn plan_and_grid(nodes: &[MapNode], delta_max: f64) -> (GridPlan, FeatureLevels) {
+    let plan = grid_plan(nodes, delta_max, u64::MAX);
+    let grid = FeatureLevels::build(nodes, &plan);
     (plan, grid)
 }
 
@@ -132,7 +132,7 @@ fn layouts_match_the_wgsl_structs() {
             n: u32,
             begin: u32,
             base: u32,
-            phase: u32
+            pad: u32
         }),
         layout!(CountParams {
             n_windows: u32,
@@ -217,15 +217,17 @@ fn prefix_sum_matches_mirror() {
     }
 }
 
-fn check_grid(gpu: &Gpu, nodes: &[MapNode], delta_max: f64) -> FeatureGrid {
+fn check_grid(gpu: &Gpu, nodes: &[MapNode], delta_max: f64) -> FeatureLevels {
     let (plan, want) = plan_and_grid(nodes, delta_max);
-    let got = gpu.feature_grid(nodes, &plan).unwrap();
-    assert_eq!(got, want);
-    // CSR invariants: every candidate node once, ascending within a cell.
-    assert_eq!(want.nodes.len(), plan.candidates.len());
-    for c in 0..want.start.len() - 1 {
-        let cell = &want.nodes[want.start[c] as usize..want.start[c + 1] as usize];
-        assert!(cell.windows(2).all(|w| w[0] < w[1]));
+    for (k, level) in want.levels.iter().enumerate() {
+        let got = gpu.feature_grid(nodes, &plan, k).unwrap();
+        assert_eq!(&got, level, "level {k}");
+        // CSR invariants: every candidate node once, ascending within a cell.
+        assert_eq!(level.nodes.len(), plan.candidates.len());
+        for c in 0..level.start.len() - 1 {
+            let cell = &level.nodes[level.start[c] as usize..level.start[c + 1] as usize];
+            assert!(cell.windows(2).all(|w| w[0] < w[1]));
+        }
     }
     want
 }
@@ -249,18 +251,20 @@ fn feature_grid_matches_mirror() {
     nodes[7].fxy = f32::NAN;
     nodes[11].fz = f32::INFINITY;
     let grid = check_grid(&gpu, &nodes, 3.0);
-    assert_eq!(grid.nodes.len(), nodes.len() - 2);
+    assert_eq!(grid.levels[0].nodes.len(), nodes.len() - 2);
     // A tiny δmax: the grid is coarsened to its cell budget.
     check_grid(&gpu, &random_nodes(&mut r, 2000), 1e-4);
 }
 
-/// Nodes and samples exactly on cell borders (features at lo + k·cell).
-fn border_case(r: &mut ChaCha8Rng) -> (Vec<MapNode>, Vec<Sample>, f64) {
+/// Nodes and samples exactly on the cell borders of grid level `level`
+/// (features at lo + k·cell), samples at that level's reach.
+fn border_case(r: &mut ChaCha8Rng, level: usize) -> (Vec<MapNode>, Vec<Sample>, f64) {
     let delta_max = 2.0;
     let mut nodes = random_nodes(r, 400);
     let (plan, _) = plan_and_grid(&nodes, delta_max);
-    let cell = 1.0 / plan.params.inv_cell;
-    let (lo_x, lo_y) = (plan.params.lo_x, plan.params.lo_y);
+    let p = plan.levels[level.min(plan.levels.len() - 1)];
+    let cell = 1.0 / p.inv_cell;
+    let (lo_x, lo_y) = (p.lo_x, p.lo_y);
     for (k, n) in nodes.iter_mut().enumerate().skip(1) {
         n.fxy = lo_x + (k % 7) as f32 * cell;
         n.fz = lo_y + (k % 5) as f32 * cell;
@@ -270,13 +274,9 @@ fn border_case(r: &mut ChaCha8Rng) -> (Vec<MapNode>, Vec<Sample>, f64) {
     nodes[0].fz = lo_y;
     let mut samples = random_samples(r, 300, delta_max as f32);
     for (k, s) in samples.iter_mut().enumerate() {
-        s.fxy = lo_x + (k % 9) as f32 * cell + [0.0, delta_max as f32, -(delta_max as f32)][k % 3];
+        s.fxy = lo_x + (k % 9) as f32 * cell + [0.0, p.reach, -p.reach][k % 3];
         s.fz = lo_y + (k % 6) as f32 * cell;
-        s.delta = if k % 2 == 0 {
-            delta_max as f32
-        } else {
-            s.delta
-        };
+        s.delta = if k % 2 == 0 { p.reach } else { s.delta };
     }
     (nodes, samples, delta_max)
 }
@@ -299,7 +299,9 @@ fn range_match_matches_mirror_and_kd_tree() {
         (Vec::new(), random_samples(&mut r, 20, 3.0), 3.0),
         (random_nodes(&mut r, 100), Vec::new(), 3.0),
     ];
-    cases.push(border_case(&mut r));
+    for level in [0, 1, 4] {
+        cases.push(border_case(&mut r, level));
+    }
     // Samples far outside the features' box.
     let mut far = random_samples(&mut r, 30, 3.0);
     for (k, s) in far.iter_mut().enumerate() {
@@ -309,6 +311,7 @@ fn range_match_matches_mirror_and_kd_tree() {
     cases.push((random_nodes(&mut r, 200), far, 3.0));
     for (case, (nodes, samples, delta_max)) in cases.iter().enumerate() {
         let (plan, grid) = plan_and_grid(nodes, *delta_max);
+        assert!(nodes.len() < 100 || plan.levels.len() > 4, "case {case}");
         let gpu_grid = gpu.build_feature_grid(nodes, &plan).unwrap();
         let want = range_match(&grid, nodes, samples);
         assert_eq!(
@@ -351,14 +354,15 @@ fn nodes_scanned_is_the_size_of_the_candidate_cells() {
         ),
         (Vec::new(), random_samples(&mut r, 20, 3.0), 3.0),
     ];
-    cases.push(border_case(&mut r));
+    cases.push(border_case(&mut r, 0));
     for (case, (nodes, samples, delta_max)) in cases.iter().enumerate() {
-        let (_, grid) = plan_and_grid(nodes, *delta_max);
-        let matches = range_match(&grid, nodes, samples);
+        let (_, levels) = plan_and_grid(nodes, *delta_max);
+        let matches = range_match(&levels, nodes, samples);
         let mut some_scanned = false;
         for (s, &m) in samples.iter().zip(&matches) {
-            let cells: usize = candidate_cells(&grid, s).iter().map(|c| c.len()).sum();
-            let scanned = nodes_scanned(&grid, s);
+            let grid = levels.for_sample(s);
+            let cells: usize = candidate_cells(grid, s).iter().map(|c| c.len()).sum();
+            let scanned = nodes_scanned(grid, s);
             assert_eq!(scanned, cells, "case {case}");
             assert!(scanned >= m as usize, "case {case}");
             some_scanned |= scanned > m as usize;
@@ -368,6 +372,94 @@ fn nodes_scanned_is_the_size_of_the_candidate_cells() {
             "case {case}: the cells hold only matches"
         );
     }
+}
+
+/// The levels of the feature grid (issue C2): each reaches `LEVEL_RATIO`
+/// times less than the one before with strictly smaller cells, level 0 is
+/// the one-level grid of δmax, the byte limit drops finer levels, and a
+/// sample goes to the finest level that still reaches its δ.
+#[test]
+fn grid_levels_shrink_and_samples_pick_the_finest_that_reaches() {
+    let mut r = rng(6);
+    let nodes = random_nodes(&mut r, 4000);
+    let plan = grid_plan(&nodes, 3.0, u64::MAX);
+    assert!(plan.levels.len() > 4 && plan.levels.len() <= MAX_LEVELS);
+    assert_eq!(plan.levels[0].reach, 3.0);
+    for (k, w) in plan.levels.windows(2).enumerate() {
+        assert!(w[1].inv_cell > w[0].inv_cell, "level {}", k + 1);
+        let ratio = f64::from(w[1].reach) / f64::from(w[0].reach);
+        assert!((ratio - LEVEL_RATIO).abs() < 1e-6, "level {}", k + 1);
+        // The cell side covers the reach (the 3×3 argument).
+        assert!(1.0 / w[1].inv_cell >= w[1].reach);
+    }
+    // The byte limit: each level's cell starts and the levels' features.
+    let n = plan.candidates.len() as u64;
+    let limit = 3 * 8 * n;
+    let small = grid_plan(&nodes, 3.0, limit);
+    assert_eq!(small.levels[..], plan.levels[..small.levels.len()]);
+    assert!(small.levels.len() <= 3);
+    let one = grid_plan(&nodes, 3.0, 0);
+    assert_eq!(one.levels.len(), 1);
+    // A single node and no node: the level count is still bounded.
+    assert!(grid_plan(&nodes[..1], 3.0, u64::MAX).levels.len() <= MAX_LEVELS);
+    assert!(!grid_plan(&[], 3.0, u64::MAX).levels.is_empty());
+
+    let levels = FeatureLevels::build(&nodes, &plan);
+    let reaches: Vec<f32> = plan.levels.iter().map(|l| l.reach).collect();
+    let mut sample = random_samples(&mut r, 1, 3.0)[0];
+    for delta in [3.0, 2.9, 1.0, reaches[2], reaches[2] + 1e-6, 1e-3, 0.0] {
+        sample.delta = delta;
+        let got = levels.for_sample(&sample);
+        let k = reaches.iter().rposition(|&d| d >= delta).unwrap();
+        assert_eq!(got.params, plan.levels[k], "δ = {delta}");
+        // No finer level would still reach δ.
+        assert!(k + 1 == reaches.len() || reaches[k + 1] < delta);
+    }
+}
+
+/// What the matching scans stays within 4× what it matches on the bench
+/// room's windows (issue C2's goal), where one grid of δmax cells scans
+/// more than twice as much (the adaptive radius is mostly far below δmax).
+#[test]
+fn grid_levels_keep_the_scan_within_four_times_the_matches() {
+    let scene = maght::bench::scene(11_000, 1, &maght::Params::default(), 60).unwrap();
+    let nodes = scene.localizer.nodes();
+    let delta_max = scene.localizer.params().delta_max;
+    let plan = grid_plan(nodes, delta_max, u64::MAX);
+    let levels = FeatureLevels::build(nodes, &plan);
+    let one = FeatureLevels {
+        levels: levels.levels[..1].to_vec(),
+    };
+    let samples: Vec<Sample> = scene
+        .windows
+        .iter()
+        .flat_map(|w| w.samples.iter().copied())
+        .collect();
+    let matches: u64 = range_match(&levels, nodes, &samples)
+        .iter()
+        .map(|&m| u64::from(m))
+        .sum();
+    assert_eq!(
+        range_match(&one, nodes, &samples),
+        range_match(&levels, nodes, &samples)
+    );
+    let scanned = |l: &FeatureLevels| -> u64 {
+        samples
+            .iter()
+            .map(|s| nodes_scanned(l.for_sample(s), s) as u64)
+            .sum()
+    };
+    let (with_levels, single) = (scanned(&levels), scanned(&one));
+    let ratio = with_levels as f64 / matches as f64;
+    eprintln!(
+        "{} samples, {matches} matches; scanned with {} levels {with_levels} ({ratio:.2}×), \
+         with one {single} ({:.2}×)",
+        samples.len(),
+        plan.levels.len(),
+        single as f64 / matches as f64
+    );
+    assert!(ratio <= 4.0, "{ratio}");
+    assert!(single > 2 * with_levels);
 }
 
 #[test]
@@ -386,7 +478,9 @@ fn vote_matches_mirror() {
             3.0,
         ),
     ];
-    cases.push(border_case(&mut r));
+    for level in [0, 2] {
+        cases.push(border_case(&mut r, level));
+    }
     let (mut bitwise, mut total) = (0usize, 0usize);
     for (case, (nodes, samples, delta_max)) in cases.iter().enumerate() {
         let (plan, grid) = plan_and_grid(nodes, *delta_max);

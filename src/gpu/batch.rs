@@ -2,7 +2,7 @@
 //! refinement and the CPU path for the windows the GPU cannot take.
 
 use super::context::{Gpu, GpuCounts};
-use super::feature_grid::{FeatureGrid, GridPlan, feature_grid, grid_plan};
+use super::feature_grid::{FeatureLevels, GridPlan, grid_plan};
 use super::grid_count::{HEADING_TOLERANCE, VoteGrid, table_size, window_layout};
 use super::layout::Slot;
 use super::recorder::BindCache;
@@ -23,9 +23,13 @@ use std::time::Instant;
 const MAX_COORD: f32 = 1e15;
 /// Default most samples per chunk (32 MiB of samples).
 const DEFAULT_SAMPLES: usize = 1 << 20;
-/// Default most votes per chunk (at most 96 bytes of buffers per vote:
+/// Default most votes per chunk (at most 100 bytes of buffers per vote:
 /// about 400 MiB).
 const DEFAULT_VOTES: usize = 1 << 22;
+/// Most bytes of each of the feature grid's concatenated arrays (its levels'
+/// cell starts; its levels' features): finer levels are left out beyond it
+/// (8 levels of a 10⁶-node map).
+const GRID_LEVEL_BYTES: u64 = 64 << 20;
 const VOTE_BYTES: u64 = std::mem::size_of::<Vote>() as u64;
 const SAMPLE_BYTES: u64 = std::mem::size_of::<Sample>() as u64;
 const SLOT_BYTES: u64 = std::mem::size_of::<Slot>() as u64;
@@ -81,8 +85,8 @@ pub struct StageTimes {
     /// Votes kept by grid_count and read back.
     pub candidates: u64,
     /// Map entries the matching examined, summed over the samples (the
-    /// feature-grid cells around each sample: the count pass and the vote
-    /// pass each examine them once).
+    /// feature-grid cells around each sample at its level: the count pass
+    /// and the vote pass each examine them once).
     pub nodes_scanned: u64,
     /// `nodes_scanned / samples`.
     pub nodes_scanned_per_sample: f64,
@@ -150,7 +154,7 @@ pub struct GpuLocalizer<'a> {
     grid: GpuGrid,
     plan: GridPlan,
     /// The same feature grid on the host, to count what the matching scans.
-    host_grid: FeatureGrid,
+    host_grid: FeatureLevels,
     /// Largest |coordinate| of a gridded node (m).
     node_bound: f64,
     /// Why every window goes to the CPU path, if it does.
@@ -182,7 +186,11 @@ impl<'a> GpuLocalizer<'a> {
         options: GpuOptions,
     ) -> Result<GpuLocalizer<'a>> {
         let nodes = localizer.nodes();
-        let plan = grid_plan(nodes, localizer.params().delta_max);
+        let plan = grid_plan(
+            nodes,
+            localizer.params().delta_max,
+            gpu.max_binding().min(GRID_LEVEL_BYTES),
+        );
         let grid = gpu.build_feature_grid(nodes, &plan)?;
         let mut node_bound = 0f64;
         let mut cpu_only = None;
@@ -202,7 +210,7 @@ impl<'a> GpuLocalizer<'a> {
             node_bound = node_bound.max(f64::from(n.px.abs().max(n.py.abs()).max(n.pz.abs())));
         }
         let caps = caps(&gpu, &options, plan.candidates.len());
-        let host_grid = feature_grid(nodes, &plan);
+        let host_grid = FeatureLevels::build(nodes, &plan);
         Ok(GpuLocalizer {
             localizer,
             gpu,
@@ -442,7 +450,7 @@ impl<'a> GpuLocalizer<'a> {
         times.samples += u64::from(n_samples);
         times.nodes_scanned += samples
             .iter()
-            .map(|s| super::range_match::nodes_scanned(&self.host_grid, s) as u64)
+            .map(|s| super::range_match::nodes_scanned(self.host_grid.for_sample(s), s) as u64)
             .sum::<u64>();
 
         let t = Instant::now();
@@ -587,6 +595,7 @@ impl<'a> GpuLocalizer<'a> {
         let cell_start = pool.get(gpu, "cell start", cell_bytes);
         let by_cell = pool.get(gpu, "by cell", u64::from(nv) * 4);
         let flags = pool.get(gpu, "flags", flags_bytes);
+        let vote_window = pool.get(gpu, "vote window", u64::from(nv) * 4);
         let compact = pool.get(gpu, "compact", u64::from(nv) * VOTE_BYTES);
         let window_kept = pool.get(gpu, "window kept", kept_bytes);
         times.upload_s += t.elapsed().as_secs_f64();
@@ -597,6 +606,7 @@ impl<'a> GpuLocalizer<'a> {
             cell_start: &cell_start,
             by_cell: &by_cell,
             flags: &flags,
+            vote_window: &vote_window,
             compact: &compact,
             window_kept: &window_kept,
         };

@@ -17,14 +17,20 @@ use std::sync::{Arc, Mutex};
 /// array, and the largest element (MapNode) is 32 bytes.
 pub(crate) const MIN_BUFFER: u64 = 64;
 
-/// The compiled stages.
+/// The compiled stages: one [`Kernel`] per entry point, a stage's phases in
+/// order.
 pub(crate) struct Kernels {
-    pub(crate) feature_grid: Kernel,
+    /// `count_cells`, `scatter`, `rank`.
+    pub(crate) feature_grid: [Kernel; 3],
     pub(crate) range_match: Kernel,
     pub(crate) vote: Kernel,
-    pub(crate) grid_count: Kernel,
-    pub(crate) compact: Kernel,
-    pub(crate) prefix_sum: Kernel,
+    /// `count_votes`, `cell_sizes`, `sort_by_cell`, `mark_core`,
+    /// `mark_kept`, `keep_flags` (phases 0 to 5).
+    pub(crate) grid_count: [Kernel; 6],
+    /// `compact_votes`, `window_counts`.
+    pub(crate) compact: [Kernel; 2],
+    /// `scan_blocks`, `add_block_sums`.
+    pub(crate) prefix_sum: [Kernel; 2],
 }
 
 /// A GPU device ready to run maght's stages.
@@ -135,13 +141,36 @@ impl Gpu {
             }
         });
         let limits = device.limits();
+        let [range_match] =
+            Kernel::stage(&device, "range_match", shaders::RANGE_MATCH, shaders::MAIN)?;
+        let [vote] = Kernel::stage(&device, "vote", shaders::VOTE, shaders::MAIN)?;
         let kernels = Kernels {
-            feature_grid: Kernel::new(&device, "feature_grid", shaders::FEATURE_GRID)?,
-            range_match: Kernel::new(&device, "range_match", shaders::RANGE_MATCH)?,
-            vote: Kernel::new(&device, "vote", shaders::VOTE)?,
-            grid_count: Kernel::new(&device, "grid_count", shaders::GRID_COUNT)?,
-            compact: Kernel::new(&device, "compact", shaders::COMPACT)?,
-            prefix_sum: Kernel::new(&device, "prefix_sum", shaders::PREFIX_SUM)?,
+            feature_grid: Kernel::stage(
+                &device,
+                "feature_grid",
+                shaders::FEATURE_GRID,
+                shaders::FEATURE_GRID_ENTRIES,
+            )?,
+            range_match,
+            vote,
+            grid_count: Kernel::stage(
+                &device,
+                "grid_count",
+                shaders::GRID_COUNT,
+                shaders::GRID_COUNT_ENTRIES,
+            )?,
+            compact: Kernel::stage(
+                &device,
+                "compact",
+                shaders::COMPACT,
+                shaders::COMPACT_ENTRIES,
+            )?,
+            prefix_sum: Kernel::stage(
+                &device,
+                "prefix_sum",
+                shaders::PREFIX_SUM,
+                shaders::PREFIX_SUM_ENTRIES,
+            )?,
         };
         let gpu = Gpu {
             device,

@@ -1,26 +1,52 @@
-//! Stage `feature_grid`: the map features binned into a uniform 2-D grid over
+//! Stage `feature_grid`: the map features binned into uniform 2-D grids over
 //! `(|m_xy|, m_z)`, stored as CSR (per-cell start offsets and the node
 //! indices of each cell, ascending), for the range search of
 //! [`range_match`](super::range_match) and [`vote`](super::vote).
 //!
-//! Shader: `shaders/feature_grid.wgsl`; [`feature_grid`] is its CPU mirror.
+//! Shader: `shaders/feature_grid.wgsl` (one level); [`feature_grid`] is its
+//! CPU mirror.
 //!
-//! # Why the 3×3 neighbourhood holds every match
+//! # Levels
 //!
-//! A sample with radius `δ ≤ reach` matches a node when the f32 predicate of
+//! A sample scans the 3×3 cells around its feature, so what it scans grows
+//! with the square of the cell side while what it matches grows with the
+//! square of its own radius δ, which the adaptive radius makes much smaller
+//! than δmax for most samples. So the map is gridded at several levels
+//! ([`GridPlan::levels`]), level `k` for radii up to
+//! `reach_k = δmax · LEVEL_RATIO^k`, and a sample is matched in the finest
+//! level whose reach is at least its δ ([`level_of`]): its 3×3 block is then
+//! at most `9 · (h_k)² ≈ 9 · (δ / LEVEL_RATIO)²` against the `π δ²` of its
+//! matching disc (about 3.6× on average instead of 9/π · (δmax/δ)²). Levels
+//! are added while they make the cells smaller (the cell budget of
+//! [`max_cells`] stops that for small maps) and while their arrays fit the
+//! byte limit.
+//!
+//! # Why the block around a sample holds every match
+//!
+//! A sample with radius `δ ≤ reach_k` matches a node when the f32 predicate of
 //! [`is_match`](crate::features::is_match) holds, which implies
-//! `|f_sample − f_node| ≤ reach·(1 + 2⁻²²)` in each coordinate. Cells are
+//! `|f_sample − f_node| ≤ δ·(1 + 2⁻²²)` in each coordinate. Cells are
 //! computed as `floor(fl(fl(f − lo) · inv_cell))` on both sides; each
 //! rounding moves the cell coordinate `u` by at most `|u|·2⁻²⁴`. With the
-//! cell side `h = (reach + (range + 2·reach)·2⁻²⁰)·(1 + 10⁻⁶)`, where `range`
-//! is the larger extent of the node features, two features that close have
-//! cell coordinates less than 1 apart, so their cells are equal or adjacent.
-//! Samples farther than `2·reach` outside the node box cannot match anything
-//! and are given `δ = −1` by the host before upload (no matches, exactly as
-//! on the CPU), which also keeps every `u` small and finite.
+//! cell side `h_k = (reach_k + (range + 2·reach_0)·2⁻²⁰)·(1 + 10⁻⁶)`, where
+//! `range` is the larger extent of the node features, two features that
+//! close have cell coordinates less than 1 apart (`|u| · h_k` is at most
+//! `range + 2·reach_0` for every matchable sample), so their cells are equal
+//! or adjacent: the 3×3 block holds every match. Samples farther than
+//! `2·reach_0` outside the node box cannot match anything and are given
+//! `δ = −1` by the host before upload (no matches, exactly as on the CPU),
+//! which also keeps every `u` small and finite.
+//!
+//! Within the 3×3 block, a node of the column left of the sample's cell `c`
+//! has `u_node < c`, so it can match only if `u_sample − c` is at most
+//! `δ·inv_cell·(1 + 2⁻²²)` plus the rounding of the two coordinates, and
+//! likewise for the column to the right and the rows. [`neighbour_box`]
+//! keeps a side column or row only when that bound, raised generously
+//! (`reach_in_cells`), allows it; a sample well inside its cell scans that
+//! cell alone.
 
 use super::layout::GridParams;
-use crate::layout::MapNode;
+use crate::layout::{MapNode, Sample};
 
 /// The feature grid: its parameters and CSR arrays.
 #[derive(Debug, Clone, PartialEq)]
@@ -36,12 +62,21 @@ pub struct FeatureGrid {
     pub feat: Vec<[f32; 2]>,
 }
 
-/// The grid's input: its geometry, the nodes to bin and the bounding box of
-/// their features.
+/// Most levels of a grid ([`GridPlan::levels`]): the size of the `levels`
+/// uniform of `shaders/range_match.wgsl` and `shaders/vote.wgsl`.
+pub const MAX_LEVELS: usize = 16;
+
+/// The reach of a level over that of the next coarser one: `2^(−1/3)`.
+pub const LEVEL_RATIO: f64 = 0.793_700_525_984_099_7;
+
+/// The grids' input: their geometries, the nodes to bin and the bounding
+/// box of their features.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GridPlan {
-    /// Grid geometry.
-    pub params: GridParams,
+    /// The levels' geometries, coarsest first: level 0 reaches δmax, each
+    /// next one [`LEVEL_RATIO`] times less, with strictly smaller cells.
+    /// Never empty, at most [`MAX_LEVELS`].
+    pub levels: Vec<GridParams>,
     /// Indices of the nodes with finite features, ascending: the others can
     /// never match ([`is_match`](crate::features::is_match) is false for
     /// them), so they are left out of the grid.
@@ -56,15 +91,16 @@ pub fn max_cells(n_nodes: usize) -> u64 {
     (4 * n_nodes as u64).clamp(4096, 1 << 22)
 }
 
-/// Plans the grid for `nodes` and matching radii up to `delta_max`.
-pub fn grid_plan(nodes: &[MapNode], delta_max: f64) -> GridPlan {
+/// Plans the grid levels for `nodes` and matching radii up to `delta_max`;
+/// each level's `start` array and the levels' node arrays together stay
+/// within `max_bytes` bytes each (level 0 is always planned).
+pub fn grid_plan(nodes: &[MapNode], delta_max: f64, max_bytes: u64) -> GridPlan {
     let candidates: Vec<u32> = (0..nodes.len() as u32)
         .filter(|&i| {
             let n = &nodes[i as usize];
             n.fxy.is_finite() && n.fz.is_finite()
         })
         .collect();
-    let reach = delta_max as f32;
     let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
     for &i in &candidates {
         let n = &nodes[i as usize];
@@ -76,8 +112,44 @@ pub fn grid_plan(nodes: &[MapNode], delta_max: f64) -> GridPlan {
         hi = [0.0; 2];
     }
     let range = f64::from(hi[0] - lo[0]).max(f64::from(hi[1] - lo[1]));
-    let reach64 = f64::from(reach);
-    let mut h = (reach64 + (range + 2.0 * reach64) * 2f64.powi(-20)) * (1.0 + 1e-6);
+    let outer = f64::from(delta_max as f32);
+    let n = candidates.len() as u64;
+    let mut levels: Vec<GridParams> = Vec::new();
+    let (mut start_bytes, mut node_bytes) = (0u64, 0u64);
+    for k in 0..MAX_LEVELS {
+        let reach = (delta_max * LEVEL_RATIO.powi(k as i32)) as f32;
+        let params = plan_level(nodes, &candidates, lo, range, reach, outer);
+        let cells = u64::from(params.nx) * u64::from(params.ny);
+        start_bytes += 4 * (cells + 1);
+        node_bytes += 8 * n;
+        let finer = levels
+            .last()
+            .is_none_or(|coarser| params.inv_cell > coarser.inv_cell);
+        let fits = levels.is_empty() || (start_bytes <= max_bytes && node_bytes <= max_bytes);
+        if !(finer && fits) {
+            break;
+        }
+        levels.push(params);
+    }
+    GridPlan {
+        levels,
+        candidates,
+        hi,
+    }
+}
+
+/// The geometry of one level: cells of side `h = (reach + (range +
+/// 2·outer)·2⁻²⁰)·(1 + 10⁻⁶)` (see the module documentation), made larger
+/// until the grid has at most [`max_cells`] cells.
+fn plan_level(
+    nodes: &[MapNode],
+    candidates: &[u32],
+    lo: [f32; 2],
+    range: f64,
+    reach: f32,
+    outer: f64,
+) -> GridParams {
+    let mut h = (f64::from(reach) + (range + 2.0 * outer) * 2f64.powi(-20)) * (1.0 + 1e-6);
     if !(h > 0.0 && h.is_finite()) {
         h = 1.0;
     }
@@ -90,29 +162,40 @@ pub fn grid_plan(nodes: &[MapNode], delta_max: f64) -> GridPlan {
             ((f - lo) * inv_cell).floor().max(0.0) as u64
         };
         let (mut nx, mut ny) = (1u64, 1u64);
-        for &i in &candidates {
+        for &i in candidates {
             let n = &nodes[i as usize];
             nx = nx.max(coords(n.fxy, lo[0]) + 1);
             ny = ny.max(coords(n.fz, lo[1]) + 1);
         }
         if nx.saturating_mul(ny) <= limit || !h.is_finite() {
-            return GridPlan {
-                params: GridParams {
-                    lo_x: lo[0],
-                    lo_y: lo[1],
-                    inv_cell,
-                    reach,
-                    nx: nx as u32,
-                    ny: ny as u32,
-                    n_grid: candidates.len() as u32,
-                    zero: 0,
-                },
-                candidates,
-                hi,
+            return GridParams {
+                lo_x: lo[0],
+                lo_y: lo[1],
+                inv_cell,
+                reach,
+                nx: nx as u32,
+                ny: ny as u32,
+                n_grid: candidates.len() as u32,
+                zero: 0,
             };
         }
         h *= 1.5;
     }
+}
+
+/// The level a sample of radius `delta` is matched in, given the levels'
+/// reaches (coarsest first): the finest whose reach is at least `delta` (0
+/// when none is, which only a radius above δmax could cause).
+/// `sample_level` in `shaders/range_match.wgsl` and `shaders/vote.wgsl`,
+/// with the same comparisons.
+pub fn level_of(reaches: impl IntoIterator<Item = f32>, delta: f32) -> usize {
+    let mut level = 0;
+    for (k, reach) in reaches.into_iter().enumerate() {
+        if reach >= delta {
+            level = k;
+        }
+    }
+    level
 }
 
 /// The cell coordinate of a feature value (`feature_coord` in
@@ -122,18 +205,37 @@ pub fn cell_coord(f: f32, lo: f32, inv_cell: f32, n: u32) -> i32 {
     ((f - lo) * inv_cell).clamp(-2.0, n as f32 + 1.0).floor() as i32
 }
 
-/// The 3×3 block of cells around a feature, clipped to the grid, as
-/// `[x0, x1, y0, y1]` inclusive (`neighbour_box` in `shaders/layout.wgsl`).
+/// The block of cells that can hold a match of a sample of radius `delta`
+/// (at most the grid's reach), clipped to the grid, as `[x0, x1, y0, y1]`
+/// inclusive (`neighbour_box` in `shaders/layout.wgsl`, the same f32
+/// operations): the sample's cell, and each neighbouring column or row only
+/// where the sample lies within `delta` of that side of its cell (see the
+/// module documentation), so at most 3×3 cells.
 #[inline]
-pub fn neighbour_box(fxy: f32, fz: f32, p: &GridParams) -> [i32; 4] {
-    let cx = cell_coord(fxy, p.lo_x, p.inv_cell, p.nx);
-    let cy = cell_coord(fz, p.lo_y, p.inv_cell, p.ny);
-    [
-        (cx - 1).max(0),
-        (cx + 1).min(p.nx as i32 - 1),
-        (cy - 1).max(0),
-        (cy + 1).min(p.ny as i32 - 1),
-    ]
+pub fn neighbour_box(fxy: f32, fz: f32, delta: f32, p: &GridParams) -> [i32; 4] {
+    let r = reach_in_cells(delta, p);
+    let span = |f: f32, lo: f32, n: u32| {
+        let u = ((f - lo) * p.inv_cell).clamp(-2.0, n as f32 + 1.0);
+        let c = u.floor();
+        let lower = i32::from(u - c <= r);
+        let upper = i32::from(c + 1.0 - u <= r);
+        (
+            (c as i32 - lower).max(0),
+            (c as i32 + upper).min(n as i32 - 1),
+        )
+    };
+    let (x0, x1) = span(fxy, p.lo_x, p.nx);
+    let (y0, y1) = span(fz, p.lo_y, p.ny);
+    [x0, x1, y0, y1]
+}
+
+/// `delta` in cell units, raised so that rounding can only make the block
+/// larger: by 10⁻⁴ relative, and by `(max(nx, ny) + 2) · 2⁻²⁰` cells, more
+/// than the rounding of any cell coordinate of the grid
+/// (`reach_in_cells` in `shaders/layout.wgsl`).
+#[inline]
+fn reach_in_cells(delta: f32, p: &GridParams) -> f32 {
+    (delta * p.inv_cell) * 1.0001 + (p.nx.max(p.ny) + 2) as f32 * 2f32.powi(-20)
 }
 
 /// The cell of node `n` (clamped into the grid as the shader does).
@@ -145,9 +247,9 @@ pub fn node_cell(n: &MapNode, p: &GridParams) -> u32 {
 }
 
 /// CPU mirror of `shaders/feature_grid.wgsl`: a stable counting sort of the
-/// candidate nodes by cell.
-pub fn feature_grid(nodes: &[MapNode], plan: &GridPlan) -> FeatureGrid {
-    let p = plan.params;
+/// candidate nodes by cell of level `level` of `plan`.
+pub fn feature_grid(nodes: &[MapNode], plan: &GridPlan, level: usize) -> FeatureGrid {
+    let p = plan.levels[level];
     let n_cells = (p.nx * p.ny) as usize;
     let cells: Vec<u32> = plan
         .candidates
@@ -174,5 +276,29 @@ pub fn feature_grid(nodes: &[MapNode], plan: &GridPlan) -> FeatureGrid {
         start,
         nodes: sorted,
         feat,
+    }
+}
+
+/// Every level of a plan, built on the CPU.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeatureLevels {
+    /// The grids, coarsest first (as [`GridPlan::levels`]).
+    pub levels: Vec<FeatureGrid>,
+}
+
+impl FeatureLevels {
+    /// Builds every level of `plan` ([`feature_grid`]).
+    pub fn build(nodes: &[MapNode], plan: &GridPlan) -> FeatureLevels {
+        FeatureLevels {
+            levels: (0..plan.levels.len())
+                .map(|k| feature_grid(nodes, plan, k))
+                .collect(),
+        }
+    }
+
+    /// The grid `sample` is matched in ([`level_of`] its δ).
+    pub fn for_sample(&self, sample: &Sample) -> &FeatureGrid {
+        let k = level_of(self.levels.iter().map(|g| g.params.reach), sample.delta);
+        &self.levels[k]
     }
 }

@@ -3,6 +3,9 @@
 //! a dispatch can check what it binds by name and kind before the driver
 //! sees it.
 //!
+//! A stage with several phases has one entry point per phase (no `phase`
+//! switch inside one `main`: each phase's registers are its own).
+//!
 //! Every `var<uniform>` is bound with a dynamic offset into the recorder's
 //! uniform ring ([`super::recorder`]): the values change from dispatch to
 //! dispatch, the bind group does not, so a pooled set of buffers needs one
@@ -35,10 +38,14 @@ pub(crate) struct BindingInfo {
     pub(crate) kind: BindingKind,
 }
 
-/// One compute stage: its pipeline and bind group 0's layout.
+/// One entry point of a compute stage: its pipeline and the stage's bind
+/// group 0 layout (shared by the stage's entry points, so one bind group
+/// serves every phase).
 pub(crate) struct Kernel {
     /// The stage's name (`shaders/<name>.wgsl`).
     pub(crate) name: &'static str,
+    /// The entry point: one per phase of a multi-phase stage.
+    pub(crate) entry: &'static str,
     pub(crate) pipeline: wgpu::ComputePipeline,
     pub(crate) layout: wgpu::BindGroupLayout,
     /// The bindings 0, 1, ... of group 0 (no gaps).
@@ -46,15 +53,16 @@ pub(crate) struct Kernel {
 }
 
 impl Kernel {
-    /// Compiles `source` (entry point `main`) with a layout made from its
-    /// own declarations.
-    pub(crate) fn new(
+    /// Compiles `source` with a layout made from its own declarations, one
+    /// pipeline per entry point of `entries`, in order.
+    pub(crate) fn stage<const N: usize>(
         device: &wgpu::Device,
         name: &'static str,
         source: &'static str,
-    ) -> Result<Kernel> {
+        entries: [&'static str; N],
+    ) -> Result<[Kernel; N]> {
         let bindings = reflect(name, source)?;
-        let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
+        let layout_entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
             .iter()
             .enumerate()
             .map(|(i, b)| wgpu::BindGroupLayoutEntry {
@@ -77,7 +85,7 @@ impl Kernel {
             .collect();
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some(name),
-            entries: &entries,
+            entries: &layout_entries,
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some(name),
@@ -88,20 +96,20 @@ impl Kernel {
             label: Some(name),
             source: wgpu::ShaderSource::Wgsl(source.into()),
         });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(name),
-            layout: Some(&pipeline_layout),
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
-        Ok(Kernel {
+        Ok(entries.map(|entry| Kernel {
             name,
-            pipeline,
-            layout,
-            bindings,
-        })
+            entry,
+            pipeline: device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&pipeline_layout),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            }),
+            layout: layout.clone(),
+            bindings: bindings.clone(),
+        }))
     }
 }
 
@@ -163,13 +171,18 @@ mod tests {
         let names: Vec<&str> = b.iter().map(|b| b.name.as_str()).collect();
         assert_eq!(
             names,
-            ["grid", "d", "samples", "start", "feat", "counts", "status"]
+            [
+                "levels", "d", "samples", "start", "feat", "counts", "status"
+            ]
         );
         let kinds: Vec<BindingKind> = b.iter().map(|b| b.kind).collect();
         assert_eq!(
             kinds,
             [
-                BindingKind::Uniform { size: 32 },
+                // One GridParams (32 bytes) per grid level.
+                BindingKind::Uniform {
+                    size: 32 * crate::gpu::feature_grid::MAX_LEVELS as u64
+                },
                 BindingKind::Uniform { size: 16 },
                 BindingKind::Storage { read_only: true },
                 BindingKind::Storage { read_only: true },
@@ -183,6 +196,27 @@ mod tests {
         assert_eq!(g[8].name, "flags");
         assert_eq!(g[8].kind, BindingKind::Storage { read_only: false });
         assert_eq!(g[0].kind, BindingKind::Uniform { size: 48 });
+        // The host's entry points are the shaders' compute entry points.
+        use crate::gpu::shaders::*;
+        for (source, entries) in [
+            (FEATURE_GRID, &FEATURE_GRID_ENTRIES[..]),
+            (RANGE_MATCH, &MAIN[..]),
+            (VOTE, &MAIN[..]),
+            (GRID_COUNT, &GRID_COUNT_ENTRIES[..]),
+            (COMPACT, &COMPACT_ENTRIES[..]),
+            (PREFIX_SUM, &PREFIX_SUM_ENTRIES[..]),
+        ] {
+            let module = naga::front::wgsl::parse_str(source).unwrap();
+            let mut found: Vec<&str> = module
+                .entry_points
+                .iter()
+                .map(|e| e.name.as_str())
+                .collect();
+            let mut want = entries.to_vec();
+            found.sort_unstable();
+            want.sort_unstable();
+            assert_eq!(found, want);
+        }
         // Gaps in the numbering are refused.
         let gap = "@group(0) @binding(1) var<storage, read> a: array<u32>;\n\
                    @compute @workgroup_size(1) fn main() { _ = a[0]; }";

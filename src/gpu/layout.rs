@@ -44,8 +44,9 @@ pub struct Dispatch {
     pub begin: u32,
     /// A value subtracted from output offsets.
     pub base: u32,
-    /// Which pass of a multi-pass stage to run.
-    pub phase: u32,
+    /// Always 0: padding to 16 bytes (each pass of a multi-pass stage has
+    /// its own entry point).
+    pub pad: u32,
 }
 
 /// The vote grid of the `grid_count` stage (see [`crate::gpu::grid_count`]).

@@ -4,15 +4,19 @@
 //!
 //! # Stages
 //!
-//! Each stage is one `shaders/<stage>.wgsl` (entry point `main`, after the
-//! shared `shaders/layout.wgsl`) and a CPU mirror of the same name over the
-//! same buffers; `tests/gpu_stages.rs` runs both on the same inputs.
+//! Each stage is one `shaders/<stage>.wgsl` (after the shared
+//! `shaders/layout.wgsl`; entry point `main`, or one entry point per phase
+//! where a stage has several, named in [`shaders`]) and a CPU mirror of the
+//! same name over the same buffers; `tests/gpu_stages.rs` runs both on the
+//! same inputs.
 //!
-//! 1. [`feature_grid`]: the map features binned into a uniform grid over
-//!    `(|m_xy|, m_z)` with cells of about δmax, as CSR; built once per map.
-//! 2. [`range_match`]: per sample, the matches among the nodes of the 3×3
-//!    cells around it, with the exact predicate of
-//!    [`is_match`](crate::features::is_match) (count pass).
+//! 1. [`feature_grid`]: the map features binned into uniform grids over
+//!    `(|m_xy|, m_z)`, as CSR, at several levels: cells of about δmax, and
+//!    finer ones for the smaller radii; built once per map.
+//! 2. [`range_match`]: per sample, the matches among the nodes of the cells
+//!    around it (at most 3×3) in the finest level that reaches its δ, with
+//!    the exact predicate of [`is_match`](crate::features::is_match) (count
+//!    pass).
 //! 3. [`prefix_sum`]: the counts become offsets.
 //! 4. [`vote`]: per sample, the matches again, merged in node order, cast
 //!    into votes at the sample's offset: the canonical vote order.
@@ -42,7 +46,7 @@
 //! more votes (or samples) than a chunk holds is localized on the CPU path,
 //! which gives the reference result by definition; so does a window whose
 //! input breaks an assumption of the shaders (non-finite or huge positions,
-//! headings that are not unit vectors, δ beyond the grid's reach), and so
+//! headings that are not unit vectors, δ beyond the coarsest grid's reach), and so
 //! does a window on which the GPU gave up (every stage checks that its
 //! loops ran to the end: Mesa's llvmpipe, for one, stops each invocation
 //! after 65535 loop iterations). No window is ever dropped. The CPU

@@ -1,25 +1,27 @@
 //! Stage `range_match` (count pass): the number of map nodes each sample
 //! matches, searched in the 3×3 cells of the [feature grid](super::feature_grid)
-//! around the sample's feature and decided by the exact predicate
+//! around the sample's feature, at the grid level its δ picks
+//! ([`FeatureLevels::for_sample`]), and decided by the exact predicate
 //! [`is_match`](crate::features::is_match) — so the match set is the one the
 //! k-d tree ([`FeatureIndex`](crate::features::FeatureIndex)) finds.
 //!
 //! Shader: `shaders/range_match.wgsl`; [`range_match`] is its CPU mirror.
 //! The emit pass is the [`vote`](super::vote) stage.
 
-use super::feature_grid::{FeatureGrid, neighbour_box};
+use super::feature_grid::{FeatureGrid, FeatureLevels, neighbour_box};
 use crate::features::is_match;
 use crate::layout::{MapNode, Sample};
 
-/// The grid entries (positions in [`FeatureGrid::nodes`]) that may match a
-/// sample, cell by cell: the 3×3 block around its feature. Empty for a
-/// sample with a negative or NaN δ, which matches nothing.
+/// The entries of `grid` (positions in [`FeatureGrid::nodes`]) that may
+/// match a sample, cell by cell: the block around its feature ([`neighbour_box`]). Empty for
+/// a sample with a negative or NaN δ, which matches nothing. Complete when
+/// the sample's δ is at most the grid's reach.
 pub fn candidate_cells(grid: &FeatureGrid, sample: &Sample) -> Vec<std::ops::Range<usize>> {
     let p = &grid.params;
     if sample.delta.is_nan() || sample.delta < 0.0 {
         return Vec::new();
     }
-    let [x0, x1, y0, y1] = neighbour_box(sample.fxy, sample.fz, p);
+    let [x0, x1, y0, y1] = neighbour_box(sample.fxy, sample.fz, sample.delta, p);
     let mut cells = Vec::with_capacity(9);
     for x in x0..=x1 {
         for y in y0..=y1 {
@@ -30,15 +32,15 @@ pub fn candidate_cells(grid: &FeatureGrid, sample: &Sample) -> Vec<std::ops::Ran
     cells
 }
 
-/// How many grid entries the shader examines for `sample` (the sizes of
-/// [`candidate_cells`]): the work of the count pass, and again of the vote
-/// pass, for one sample.
+/// How many entries of `grid` the shader examines for `sample` when it
+/// matches it there (the sizes of [`candidate_cells`]): the work of the
+/// count pass, and again of the vote pass, for one sample.
 pub fn nodes_scanned(grid: &FeatureGrid, sample: &Sample) -> usize {
     let p = &grid.params;
     if sample.delta.is_nan() || sample.delta < 0.0 {
         return 0;
     }
-    let [x0, x1, y0, y1] = neighbour_box(sample.fxy, sample.fz, p);
+    let [x0, x1, y0, y1] = neighbour_box(sample.fxy, sample.fz, sample.delta, p);
     if x0 > x1 || y0 > y1 {
         return 0;
     }
@@ -54,10 +56,11 @@ pub fn nodes_scanned(grid: &FeatureGrid, sample: &Sample) -> usize {
 }
 
 /// CPU mirror of `shaders/range_match.wgsl`: the match count of every sample.
-pub fn range_match(grid: &FeatureGrid, nodes: &[MapNode], samples: &[Sample]) -> Vec<u32> {
+pub fn range_match(levels: &FeatureLevels, nodes: &[MapNode], samples: &[Sample]) -> Vec<u32> {
     samples
         .iter()
         .map(|s| {
+            let grid = levels.for_sample(s);
             candidate_cells(grid, s)
                 .into_iter()
                 .flatten()

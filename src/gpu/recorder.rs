@@ -25,6 +25,10 @@ use std::sync::atomic::Ordering;
 /// Uniform slots per lane: one per `var<uniform>` per dispatch of a
 /// submission (the largest, `grid_count` with its prefix sums, uses about 30).
 const RING_SLOTS: u64 = 1024;
+
+/// Bytes of the largest uniform block: `range_match`'s and `vote`'s
+/// `levels` (16 grid levels of 32 bytes).
+const UNIFORM_SLOT: u64 = 512;
 /// Smallest prefix-sum scratch per level: the block sums of 2^28 items (the
 /// largest vote chunk), so that within the chunk caps a lane's scratch never
 /// grows and the bind groups made of it stay valid.
@@ -237,7 +241,7 @@ impl Gpu {
     /// least the largest uniform block.
     fn uniform_stride(&self) -> u64 {
         u64::from(self.limits().min_uniform_buffer_offset_alignment)
-            .max(256)
+            .max(UNIFORM_SLOT)
             .next_power_of_two()
     }
 }
@@ -273,8 +277,8 @@ impl<'a> Recorder<'a> {
         let max_dim = self.gpu.limits().max_compute_workgroups_per_dimension;
         let (x, y) = super::context::grid_for(workgroups, max_dim).ok_or_else(|| {
             Error::Gpu(format!(
-                "{}: {workgroups} workgroups exceed the device's dispatch limits",
-                kernel.name
+                "{} ({}): {workgroups} workgroups exceed the device's dispatch limits",
+                kernel.name, kernel.entry
             ))
         })?;
         check_binds(kernel.name, &kernel.bindings, binds)?;
@@ -288,7 +292,7 @@ impl<'a> Recorder<'a> {
         let mut pass = self
             .encoder
             .begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some(kernel.name),
+                label: Some(kernel.entry),
                 timestamp_writes: None,
             });
         pass.set_pipeline(&kernel.pipeline);
@@ -541,24 +545,26 @@ fn check_binds(name: &str, bindings: &[BindingInfo], binds: &[Bind<'_>]) -> Resu
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gpu::feature_grid::MAX_LEVELS;
     use crate::gpu::kernel::reflect;
     use crate::gpu::layout::{Dispatch, GridParams};
 
     #[test]
     fn bindings_are_checked_by_name_kind_and_size() {
         let bindings = reflect("range_match", crate::gpu::shaders::RANGE_MATCH).unwrap();
-        let (grid, d) = (GridParams::default(), Dispatch::default());
+        let (one, d) = (GridParams::default(), Dispatch::default());
+        let grid = [one; MAX_LEVELS];
         // Too few.
-        let two = [Bind::uniform("grid", &grid), Bind::uniform("d", &d)];
+        let two = [Bind::uniform("levels", &grid), Bind::uniform("d", &d)];
         assert!(check_binds("range_match", &bindings, &two).is_err());
         // Right count, but swapped names, and a uniform where a buffer goes.
-        let mut wrong: Vec<Bind<'_>> = vec![Bind::uniform("d", &d), Bind::uniform("grid", &grid)];
+        let mut wrong: Vec<Bind<'_>> = vec![Bind::uniform("d", &d), Bind::uniform("levels", &grid)];
         wrong.extend((2..bindings.len()).map(|_| Bind::uniform("d", &d)));
         let e = check_binds("range_match", &bindings, &wrong)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("binding 0 is `grid`"), "{e}");
-        let mut kinds: Vec<Bind<'_>> = vec![Bind::uniform("grid", &grid), Bind::uniform("d", &d)];
+        assert!(e.contains("binding 0 is `levels`"), "{e}");
+        let mut kinds: Vec<Bind<'_>> = vec![Bind::uniform("levels", &grid), Bind::uniform("d", &d)];
         kinds.extend(
             ["samples", "start", "feat", "counts", "status"].map(|name| Bind::uniform(name, &d)),
         );
@@ -566,9 +572,9 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("binding 2 (`samples`)"), "{e}");
-        // A uniform of the wrong size.
-        let sized = [Bind::uniform("grid", &d)];
+        // A uniform of the wrong size (one level where all are bound).
+        let sized = [Bind::uniform("levels", &one)];
         assert!(check_binds("x", &bindings[..1], &sized).is_err());
-        assert!(check_binds("x", &bindings[..1], &[Bind::uniform("grid", &grid)]).is_ok());
+        assert!(check_binds("x", &bindings[..1], &[Bind::uniform("levels", &grid)]).is_ok());
     }
 }

@@ -4,22 +4,35 @@
 //! record the stages with the same functions as the batch driver.
 
 use super::context::Gpu;
-use super::feature_grid::{FeatureGrid, GridPlan, feature_grid};
+use super::feature_grid::{FeatureGrid, GridPlan, MAX_LEVELS, feature_grid};
 use super::grid_count::{GridCountOutput, VoteGrid, window_layout};
 use super::layout::{CountParams, Dispatch, GridParams, Slot};
 use super::recorder::{Bind, Recorder};
 use crate::error::{Error, Result};
 use crate::layout::{MapNode, Sample, Vote};
 
-/// The feature grid and the map nodes, resident on the GPU.
+/// The feature grid's levels and the map nodes, resident on the GPU.
 pub struct GpuGrid {
-    /// The grid geometry.
+    /// The coarsest level's geometry (reach δmax), which the host's checks
+    /// of the samples use.
     pub params: GridParams,
+    /// Every level's geometry, the `levels` uniform of `range_match` and
+    /// `vote`; unused entries have reach −1, so no sample picks them.
+    pub(crate) levels: [GridParams; MAX_LEVELS],
+    /// The levels' `start` arrays, one after the other.
     pub(crate) start: wgpu::Buffer,
+    /// The levels' node indices (`n_grid` per level), one after the other.
     pub(crate) sorted: wgpu::Buffer,
+    /// The levels' features, as `sorted`.
     pub(crate) feat: wgpu::Buffer,
     pub(crate) nodes: wgpu::Buffer,
-    n_cells: u32,
+}
+
+/// One level of the feature grid on the GPU, as its stage builds it.
+struct GpuLevel {
+    start: wgpu::Buffer,
+    sorted: wgpu::Buffer,
+    feat: wgpu::Buffer,
 }
 
 /// The vote grid's uniform block and yaw thresholds, resident on the GPU.
@@ -28,13 +41,13 @@ pub(crate) struct GpuVoteGrid {
     pub(crate) thresholds: wgpu::Buffer,
 }
 
-/// The dispatch parameters of pass `phase` over `n` items.
-fn pass(n: u32, phase: u32) -> Dispatch {
+/// The dispatch parameters of a pass over `n` items.
+fn items(n: u32) -> Dispatch {
     Dispatch {
         n,
         begin: 0,
         base: 0,
-        phase,
+        pad: 0,
     }
 }
 
@@ -52,6 +65,8 @@ pub(crate) struct CountBuffers<'a> {
     pub(crate) by_cell: &'a wgpu::Buffer,
     /// `n_votes + 1` u32.
     pub(crate) flags: &'a wgpu::Buffer,
+    /// `n_votes` u32: each vote's window, found once by the first phase.
+    pub(crate) vote_window: &'a wgpu::Buffer,
     /// `n_votes` votes.
     pub(crate) compact: &'a wgpu::Buffer,
     /// `n_windows + 2` u32.
@@ -59,39 +74,89 @@ pub(crate) struct CountBuffers<'a> {
 }
 
 impl Gpu {
-    /// Builds the feature grid of `nodes` on the GPU
-    /// (`shaders/feature_grid.wgsl`). Should the GPU not finish it (a loop
-    /// cut short, as llvmpipe does after 65535 iterations), the grid built
+    /// Builds every level of the feature grid of `nodes` on the GPU
+    /// (`shaders/feature_grid.wgsl`, level by level) and lays the levels
+    /// out one after the other. Should the GPU not finish a level (a loop
+    /// cut short, as llvmpipe does after 65535 iterations), the level built
     /// by the CPU mirror is uploaded instead: the same grid either way.
     pub fn build_feature_grid(&self, nodes: &[MapNode], plan: &GridPlan) -> Result<GpuGrid> {
-        let (grid, complete) = self.build_feature_grid_on_gpu(nodes, plan)?;
-        if complete {
-            return Ok(grid);
+        if plan.levels.is_empty() || plan.levels.len() > MAX_LEVELS {
+            return Err(Error::Gpu(format!(
+                "feature grid: {} levels (1 to {MAX_LEVELS})",
+                plan.levels.len()
+            )));
         }
-        let host = feature_grid(nodes, plan);
-        let feat: Vec<f32> = host.feat.iter().flatten().copied().collect();
+        let nodes_buf = self.upload("nodes", nodes);
+        let mut built = Vec::with_capacity(plan.levels.len());
+        for k in 0..plan.levels.len() {
+            let (level, complete) = self.build_level_on_gpu(&nodes_buf, plan, k)?;
+            built.push(if complete {
+                level
+            } else {
+                let host = feature_grid(nodes, plan, k);
+                let feat: Vec<f32> = host.feat.iter().flatten().copied().collect();
+                GpuLevel {
+                    start: self.upload("grid start", &host.start),
+                    sorted: self.upload("grid nodes", &host.nodes),
+                    feat: self.upload("grid features", &feat),
+                }
+            });
+        }
+        // Concatenate the levels: byte sizes of each level's three arrays.
+        let n = plan.candidates.len() as u64;
+        let start_bytes: Vec<u64> = plan
+            .levels
+            .iter()
+            .map(|p| (u64::from(p.nx) * u64::from(p.ny) + 1) * 4)
+            .collect();
+        let levels_n = plan.levels.len() as u64;
+        let start = self.storage("grid start", start_bytes.iter().sum());
+        let sorted = self.storage("grid nodes", levels_n * n * 4);
+        let feat = self.storage("grid features", levels_n * n * 8);
+        self.submit("feature_grid levels", None, |rec| {
+            let mut at = 0;
+            for (k, level) in built.iter().enumerate() {
+                let k = k as u64;
+                rec.copy(&level.start, 0, &start, at, start_bytes[k as usize]);
+                at += start_bytes[k as usize];
+                if n > 0 {
+                    rec.copy(&level.sorted, 0, &sorted, k * n * 4, n * 4);
+                    rec.copy(&level.feat, 0, &feat, k * n * 8, n * 8);
+                }
+            }
+            Ok(())
+        })?;
+        let unused = GridParams {
+            reach: -1.0,
+            ..GridParams::default()
+        };
+        let mut levels = [unused; MAX_LEVELS];
+        levels[..plan.levels.len()].copy_from_slice(&plan.levels);
         Ok(GpuGrid {
-            start: self.upload("grid start", &host.start),
-            sorted: self.upload("grid nodes", &host.nodes),
-            feat: self.upload("grid features", &feat),
-            ..grid
+            params: plan.levels[0],
+            levels,
+            start,
+            sorted,
+            feat,
+            nodes: nodes_buf,
         })
     }
 
-    /// The GPU build of the feature grid, and whether it completed.
-    fn build_feature_grid_on_gpu(
+    /// The GPU build of level `level` of the feature grid, and whether it
+    /// completed.
+    fn build_level_on_gpu(
         &self,
-        nodes: &[MapNode],
+        nodes_buf: &wgpu::Buffer,
         plan: &GridPlan,
-    ) -> Result<(GpuGrid, bool)> {
-        let p = plan.params;
+        level: usize,
+    ) -> Result<(GpuLevel, bool)> {
+        let p = plan.levels[level];
         let n_cells =
             p.nx.checked_mul(p.ny)
                 .filter(|&c| c < u32::MAX)
                 .ok_or_else(|| Error::Gpu("feature grid too large".into()))?;
         let n = plan.candidates.len() as u64;
         let cells_bytes = (u64::from(n_cells) + 1) * 4;
-        let nodes_buf = self.upload("nodes", nodes);
         let cand = self.upload("grid candidates", &plan.candidates);
         let node_cell = self.storage("node cells", n * 4);
         let cursor = self.storage("grid cursor", cells_bytes);
@@ -101,15 +166,15 @@ impl Gpu {
         let feat = self.storage("grid features", n * 8);
         let k = &self.kernels.feature_grid;
         let (cells, readback) = self.submit("feature_grid", None, |rec| {
-            let phase = |rec: &mut Recorder<'_>, phase| {
-                let d = pass(n as u32, phase);
+            let phase = |rec: &mut Recorder<'_>, phase: usize| {
+                let d = items(n as u32);
                 rec.dispatch(
-                    k,
+                    &k[phase],
                     n,
                     &[
                         Bind::uniform("grid", &p),
                         Bind::uniform("d", &d),
-                        Bind::storage("nodes", &nodes_buf),
+                        Bind::storage("nodes", nodes_buf),
                         Bind::storage("cand", &cand),
                         Bind::storage("node_cell", &node_cell),
                         Bind::storage("cursor", &cursor),
@@ -131,41 +196,42 @@ impl Gpu {
         // Phase 2 marks the nodes it could not place.
         let cells = readback.take(cells)?;
         let complete = cells.iter().all(|&c| c != u32::MAX);
-        let grid = GpuGrid {
-            params: p,
-            start,
-            sorted,
-            feat,
-            nodes: nodes_buf,
-            n_cells,
-        };
-        Ok((grid, complete))
+        Ok((
+            GpuLevel {
+                start,
+                sorted,
+                feat,
+            },
+            complete,
+        ))
     }
 
-    /// Reads a resident feature grid back.
-    pub fn read_feature_grid(&self, grid: &GpuGrid) -> Result<FeatureGrid> {
-        let n = grid.params.n_grid as usize;
-        let feat: Vec<f32> = self.read(&grid.feat, 2 * n, "feature_grid read-back")?;
-        Ok(FeatureGrid {
-            params: grid.params,
-            start: self.read(
-                &grid.start,
-                grid.n_cells as usize + 1,
-                "feature_grid read-back",
-            )?,
-            nodes: self.read(&grid.sorted, n, "feature_grid read-back")?,
-            feat: feat.chunks_exact(2).map(|f| [f[0], f[1]]).collect(),
-        })
-    }
-
-    /// Runs `feature_grid` on the GPU and reads the grid back; an error if
-    /// the GPU could not finish it.
-    pub fn feature_grid(&self, nodes: &[MapNode], plan: &GridPlan) -> Result<FeatureGrid> {
-        let (grid, complete) = self.build_feature_grid_on_gpu(nodes, plan)?;
+    /// Runs `feature_grid` on the GPU for level `level` of `plan` and reads
+    /// the grid back; an error if the GPU could not finish it.
+    pub fn feature_grid(
+        &self,
+        nodes: &[MapNode],
+        plan: &GridPlan,
+        level: usize,
+    ) -> Result<FeatureGrid> {
+        let p = *plan
+            .levels
+            .get(level)
+            .ok_or_else(|| Error::Gpu(format!("feature_grid: no level {level}")))?;
+        let nodes_buf = self.upload("nodes", nodes);
+        let (grid, complete) = self.build_level_on_gpu(&nodes_buf, plan, level)?;
         if !complete {
             return Err(Error::Gpu("feature_grid: a loop was cut short".into()));
         }
-        self.read_feature_grid(&grid)
+        let n = p.n_grid as usize;
+        let what = "feature_grid read-back";
+        let feat: Vec<f32> = self.read(&grid.feat, 2 * n, what)?;
+        Ok(FeatureGrid {
+            params: p,
+            start: self.read(&grid.start, (p.nx * p.ny) as usize + 1, what)?,
+            nodes: self.read(&grid.sorted, n, what)?,
+            feat: feat.chunks_exact(2).map(|f| [f[0], f[1]]).collect(),
+        })
     }
 
     /// Runs `range_match` on the GPU: the match count of every sample.
@@ -262,6 +328,7 @@ impl Gpu {
         let cell_start = self.storage("cell start", (slots + 2) * 4);
         let by_cell = self.storage("by cell", nv * 4);
         let flags = self.storage("flags", (nv + 1) * 4);
+        let vote_window = self.storage("vote window", nv * 4);
         let compact = self.storage("compact", nv * 20);
         let window_kept = self.storage("window kept", (u64::from(n_windows) + 2) * 4);
         let bufs = CountBuffers {
@@ -271,6 +338,7 @@ impl Gpu {
             cell_start: &cell_start,
             by_cell: &by_cell,
             flags: &flags,
+            vote_window: &vote_window,
             compact: &compact,
             window_kept: &window_kept,
         };
@@ -326,10 +394,10 @@ impl Recorder<'_> {
             n,
             begin,
             base: 0,
-            phase: 0,
+            pad: 0,
         };
         let binds = [
-            Bind::uniform("grid", &grid.params),
+            Bind::uniform("levels", &grid.levels),
             Bind::uniform("d", &d),
             Bind::storage("samples", samples),
             Bind::storage("start", &grid.start),
@@ -359,10 +427,10 @@ impl Recorder<'_> {
             n,
             begin,
             base,
-            phase: 0,
+            pad: 0,
         };
         let binds = [
-            Bind::uniform("grid", &grid.params),
+            Bind::uniform("levels", &grid.levels),
             Bind::uniform("d", &d),
             Bind::storage("samples", samples),
             Bind::storage("start", &grid.start),
@@ -393,8 +461,8 @@ impl Recorder<'_> {
             n_votes,
             ..grid.params
         };
-        let count = |rec: &mut Recorder<'_>, phase: u32, n: u32| -> Result<()> {
-            let d = pass(n, phase);
+        let count = |rec: &mut Recorder<'_>, phase: usize, n: u32| -> Result<()> {
+            let d = items(n);
             let binds = [
                 Bind::uniform("cp", &cp),
                 Bind::uniform("d", &d),
@@ -405,9 +473,10 @@ impl Recorder<'_> {
                 Bind::storage("cell_start", b.cell_start),
                 Bind::storage("by_cell", b.by_cell),
                 Bind::storage("flags", b.flags),
+                Bind::storage("vote_window", b.vote_window),
             ];
             let gpu = rec.gpu();
-            rec.dispatch(&gpu.kernels.grid_count, u64::from(n), &binds)
+            rec.dispatch(&gpu.kernels.grid_count[phase], u64::from(n), &binds)
         };
         if n_votes > 0 {
             count(self, 0, n_votes)?;
@@ -418,8 +487,8 @@ impl Recorder<'_> {
             }
         }
         self.prefix_sum(b.flags, n_votes + 1)?;
-        let compact = |rec: &mut Recorder<'_>, phase: u32, n: u32| -> Result<()> {
-            let d = pass(n, phase);
+        let compact = |rec: &mut Recorder<'_>, phase: usize, n: u32| -> Result<()> {
+            let d = items(n);
             let binds = [
                 Bind::uniform("cp", &cp),
                 Bind::uniform("d", &d),
@@ -431,7 +500,7 @@ impl Recorder<'_> {
                 Bind::storage("window_kept", b.window_kept),
             ];
             let gpu = rec.gpu();
-            rec.dispatch(&gpu.kernels.compact, u64::from(n), &binds)
+            rec.dispatch(&gpu.kernels.compact[phase], u64::from(n), &binds)
         };
         compact(self, 0, n_votes)?;
         compact(self, 1, n_windows + 1)
@@ -460,11 +529,11 @@ impl Recorder<'_> {
                 Bind::storage("sums", &sums),
             ]
         };
-        let (first, second) = (pass(n, 0), pass(n, 1));
-        self.dispatch_workgroups(k, u64::from(blocks), &binds(&first))?;
+        let d = items(n);
+        self.dispatch_workgroups(&k[0], u64::from(blocks), &binds(&d))?;
         if blocks > 1 {
             self.prefix_sum_level(&sums, blocks, level + 1)?;
-            self.dispatch_workgroups(k, u64::from(blocks), &binds(&second))?;
+            self.dispatch_workgroups(&k[1], u64::from(blocks), &binds(&d))?;
         }
         Ok(())
     }

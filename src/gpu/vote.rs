@@ -11,14 +11,16 @@
 //! `shaders/layout.wgsl`), so where the GPU rounds f32 as IEEE 754 asks, its
 //! votes are bit for bit those of [`cast_vote`].
 
-use super::feature_grid::FeatureGrid;
+use super::feature_grid::FeatureLevels;
 use super::range_match::candidate_cells;
 use crate::features::is_match;
 use crate::layout::{MapNode, Sample, Vote};
 use crate::vote::cast_vote;
 
-/// The nodes a sample matches, ascending, found through the feature grid.
-pub fn grid_matches(grid: &FeatureGrid, nodes: &[MapNode], sample: &Sample) -> Vec<u32> {
+/// The nodes a sample matches, ascending, found through the feature grid
+/// at the sample's level.
+pub fn grid_matches(levels: &FeatureLevels, nodes: &[MapNode], sample: &Sample) -> Vec<u32> {
+    let grid = levels.for_sample(sample);
     let mut found: Vec<u32> = candidate_cells(grid, sample)
         .into_iter()
         .flatten()
@@ -34,7 +36,7 @@ pub fn grid_matches(grid: &FeatureGrid, nodes: &[MapNode], sample: &Sample) -> V
 /// sum of [`range_match`](super::range_match::range_match), one entry longer
 /// than `samples`).
 pub fn vote(
-    grid: &FeatureGrid,
+    levels: &FeatureLevels,
     nodes: &[MapNode],
     samples: &[Sample],
     offsets: &[u32],
@@ -44,7 +46,7 @@ pub fn vote(
     let mut votes = vec![<Vote as bytemuck::Zeroable>::zeroed(); total as usize];
     for (i, s) in samples.iter().enumerate() {
         let at = (offsets[i] - base) as usize;
-        for (k, j) in grid_matches(grid, nodes, s).into_iter().enumerate() {
+        for (k, j) in grid_matches(levels, nodes, s).into_iter().enumerate() {
             votes[at + k] = cast_vote(s, &nodes[j as usize]);
         }
     }
