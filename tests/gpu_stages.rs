@@ -309,6 +309,18 @@ fn range_match_matches_mirror_and_kd_tree() {
         s.fz = -1e4 * k as f32;
     }
     cases.push((random_nodes(&mut r, 200), far, 3.0));
+    // A cell too crowded for the GPU build (built on the host instead).
+    let mut crowded = random_nodes(&mut r, 6000);
+    for n in crowded.iter_mut().take(5000) {
+        n.fxy = 20.0;
+        n.fz = -40.0;
+    }
+    let mut near = random_samples(&mut r, 40, 3.0);
+    for s in near.iter_mut().step_by(2) {
+        s.fxy = 20.5;
+        s.fz = -40.5;
+    }
+    cases.push((crowded, near, 3.0));
     for (case, (nodes, samples, delta_max)) in cases.iter().enumerate() {
         let (plan, grid) = plan_and_grid(nodes, *delta_max);
         assert!(nodes.len() < 100 || plan.levels.len() > 4, "case {case}");

@@ -4,7 +4,7 @@
 //! record the stages with the same functions as the batch driver.
 
 use super::context::Gpu;
-use super::feature_grid::{FeatureGrid, GridPlan, MAX_LEVELS, feature_grid};
+use super::feature_grid::{FeatureGrid, GridPlan, MAX_LEVELS, feature_grid, largest_cell};
 use super::grid_count::{GridCountOutput, VoteGrid, window_layout};
 use super::layout::{CountParams, Dispatch, GridParams, Slot};
 use super::recorder::{Bind, Recorder};
@@ -27,6 +27,12 @@ pub struct GpuGrid {
     pub(crate) feat: wgpu::Buffer,
     pub(crate) nodes: wgpu::Buffer,
 }
+
+/// Most nodes in one cell for which a level is built on the GPU: its rank
+/// pass costs each node a scan of its cell, so a map whose features crowd
+/// into a few cells (a 10⁶-node map's coarse levels) is built faster on the
+/// CPU (linear in the nodes) and uploaded.
+pub const GPU_RANK_CELL: u32 = 4096;
 
 /// One level of the feature grid on the GPU, as its stage builds it.
 struct GpuLevel {
@@ -76,9 +82,10 @@ pub(crate) struct CountBuffers<'a> {
 impl Gpu {
     /// Builds every level of the feature grid of `nodes` on the GPU
     /// (`shaders/feature_grid.wgsl`, level by level) and lays the levels
-    /// out one after the other. Should the GPU not finish a level (a loop
-    /// cut short, as llvmpipe does after 65535 iterations), the level built
-    /// by the CPU mirror is uploaded instead: the same grid either way.
+    /// out one after the other. A level whose largest cell holds more than
+    /// [`GPU_RANK_CELL`] nodes, or that the GPU did not finish (a loop cut
+    /// short, as llvmpipe does after 65535 iterations), is built by the CPU
+    /// mirror and uploaded instead: the same grid either way.
     pub fn build_feature_grid(&self, nodes: &[MapNode], plan: &GridPlan) -> Result<GpuGrid> {
         if plan.levels.is_empty() || plan.levels.len() > MAX_LEVELS {
             return Err(Error::Gpu(format!(
@@ -89,8 +96,13 @@ impl Gpu {
         let nodes_buf = self.upload("nodes", nodes);
         let mut built = Vec::with_capacity(plan.levels.len());
         for k in 0..plan.levels.len() {
-            let (level, complete) = self.build_level_on_gpu(&nodes_buf, plan, k)?;
-            built.push(if complete {
+            let on_gpu = if largest_cell(nodes, plan, k) <= GPU_RANK_CELL {
+                let (level, complete) = self.build_level_on_gpu(&nodes_buf, plan, k)?;
+                complete.then_some(level)
+            } else {
+                None
+            };
+            built.push(if let Some(level) = on_gpu {
                 level
             } else {
                 let host = feature_grid(nodes, plan, k);
