@@ -332,20 +332,21 @@ fn sort_by_cell(
     }
 }
 
-// The neighbour cells' slots of a vote (NONE when absent), their total
-// size, and whether a lookup gave up.
+// The neighbour cells' total size around a vote, and whether a lookup gave
+// up; each cell's slot into `slots` (NONE when absent). The array is the
+// caller's (a pointer, not a returned value: returning an array of 81 made
+// llvmpipe's Vulkan driver copy it and run the phases at half speed).
 struct Around {
-    slots: array<u32, 81>,
     total: u32,
     unsure: bool,
 }
 
-fn around(at: At) -> Around {
+fn around(at: At, slots: ptr<function, array<u32, 81>>) -> Around {
     var a: Around;
     a.total = 0u;
     a.unsure = false;
     for (var t = 0u; t < 81u; t++) {
-        a.slots[t] = NONE;
+        (*slots)[t] = NONE;
         if !offset_used(t) {
             continue;
         }
@@ -353,7 +354,7 @@ fn around(at: At) -> Around {
         if slot == UNSURE {
             a.unsure = true;
         } else if slot != NONE && slot + 1u < arrayLength(&cell_start) {
-            a.slots[t] = slot;
+            (*slots)[t] = slot;
             a.total += cell_start[slot + 1u] - cell_start[slot];
         }
     }
@@ -375,7 +376,8 @@ fn mark_core(
     if !at.ok {
         return;
     }
-    let a = around(at);
+    var slots: array<u32, 81>;
+    let a = around(at, &slots);
     // Not enough votes around to be core: decided without a scan.
     if !a.unsure && a.total < cp.min_pts {
         return;
@@ -387,7 +389,7 @@ fn mark_core(
     // of the votes inside a cell.
     if !a.unsure && a.total <= cp.budget {
         for (var t = 0u; t < 81u && found < cp.min_pts; t++) {
-            let slot = a.slots[t];
+            let slot = slots[t];
             if slot == NONE {
                 continue;
             }
@@ -422,7 +424,8 @@ fn mark_kept(
     if !at.ok {
         return;
     }
-    let a = around(at);
+    var slots: array<u32, 81>;
+    let a = around(at, &slots);
     if a.unsure {
         // A neighbour cell could not be found: its votes cannot be marked.
         fail();
@@ -431,7 +434,7 @@ fn mark_kept(
     var visited = 0u;
     if a.total <= cp.budget {
         for (var t = 0u; t < 81u; t++) {
-            let slot = a.slots[t];
+            let slot = slots[t];
             if slot == NONE {
                 continue;
             }
@@ -447,8 +450,8 @@ fn mark_kept(
     }
     if a.total > cp.budget || visited != a.total {
         for (var t = 0u; t < 81u; t++) {
-            if a.slots[t] != NONE {
-                atomicOr(&table[a.slots[t]].count, KEEP_ALL);
+            if slots[t] != NONE {
+                atomicOr(&table[slots[t]].count, KEEP_ALL);
             }
         }
     }
