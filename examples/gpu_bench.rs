@@ -96,8 +96,11 @@ fn run(args: &Args) -> maght::Result<bool> {
     let t = Instant::now();
     let gpu = GpuLocalizer::new(&localizer)?;
     let gpu_init_s = t.elapsed().as_secs_f64();
-    // A small warm-up batch, so that driver start-up is not in the timing.
-    gpu.candidates_timed(&windows[..windows.len().min(256)])?;
+    // An untimed warm-up with the same batch, as `maght bench` does: driver
+    // start-up is not in the timing, and the buffer pool and its bind
+    // groups have their full size, so the timed run's counters
+    // (`buffers_created`, `bind_groups_created`) show the steady state.
+    gpu.candidates_timed(&windows)?;
     let (gpu_results, times) = gpu.candidates_timed(&windows)?;
 
     let n_cpu = if args.cpu_windows == 0 {
