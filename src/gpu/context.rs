@@ -1,5 +1,5 @@
 //! The wgpu device, the compiled stages, buffers and the host-side
-//! counters; recording and submitting is [`super::recorder`].
+//! counters; recording and submitting is `gpu::recorder`.
 //!
 //! Every wgpu error (validation, out of memory, device lost, a failed map)
 //! becomes [`Error::Gpu`]: an uncaptured-error handler records it and each

@@ -1,4 +1,4 @@
-//! Recording each stage into a submission ([`Recorder`]), and one-shot
+//! Recording each stage into a submission (`gpu::recorder::Recorder`), and one-shot
 //! runners that upload inputs, run one stage and read its output back — the
 //! runners are what the parity tests compare with the CPU mirrors, and they
 //! record the stages with the same functions as the batch driver.
