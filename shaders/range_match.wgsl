@@ -1,6 +1,6 @@
 // Stage range_match (count pass): for every sample, the number of map nodes
 // whose feature matches it (`features::is_match`), found among the nodes of
-// the 3×3 feature-grid cells around the sample's feature, in the grid level
+// the (at most 3×3) feature-grid cells around the sample's feature, in the grid level
 // its δ picks (`sample_level`).
 // CPU mirror: `gpu::range_match::range_match`.
 //
@@ -24,7 +24,7 @@
 @group(0) @binding(6) var<storage, read_write> status: array<u32>;
 
 // The level a sample of radius `delta` is matched in: the finest whose reach
-// is at least δ (unused levels have reach −1), with where its cells and
+// is at least δ (unused levels reach −∞), with where its cells and
 // entries begin. The same function is in vote.wgsl (a function cannot take
 // the uniform array by pointer); CPU mirror: `gpu::feature_grid::level_of`.
 fn sample_level(delta: f32) -> Level {

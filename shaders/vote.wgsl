@@ -1,5 +1,5 @@
 // Stage vote (emit pass of range_match): every sample's matches, found again
-// in the same 3×3 feature-grid cells of the same level (`sample_level`, as in
+// in the same (at most 3×3) feature-grid cells of the same level (`sample_level`, as in
 // range_match.wgsl) with the same predicate, turned into
 // votes and written at the sample's offset from the count pass. A 9-way merge
 // of the cells' ascending node lists visits the candidates in increasing node
@@ -85,6 +85,8 @@ fn main(
     let nb = lv.node_base;
     let n_all = min(arrayLength(&grid_nodes), arrayLength(&feat));
     let n_grid = min(grid.n_grid, n_all - min(nb, n_all));
+    // The last entry (for clamped reads; any entry when there are none).
+    let last = max(n_grid, 1u) - 1u;
     for (var x = b.x; x <= b.y; x++) {
         for (var y = b.z; y <= b.w; y++) {
             let c = lv.start_base + u32(x) * grid.ny + u32(y);
@@ -93,7 +95,7 @@ fn main(
                 let e = min(start[c + 1u], n_grid);
                 pos[m] = p;
                 end[m] = e;
-                head[m] = select(NONE, grid_nodes[nb + min(p, n_grid - 1u)], p < e);
+                head[m] = select(NONE, grid_nodes[nb + min(p, last)], p < e);
                 expected += e - min(p, e);
                 m++;
             }
@@ -120,7 +122,7 @@ fn main(
         visited++;
         let g = pos[bk];
         pos[bk] = g + 1u;
-        head[bk] = select(NONE, grid_nodes[nb + min(g + 1u, n_grid - 1u)], g + 1u < end[bk]);
+        head[bk] = select(NONE, grid_nodes[nb + min(g + 1u, last)], g + 1u < end[bk]);
         if best < arrayLength(&nodes) && out < out_end
             && is_match(s.fxy, s.fz, s.delta, feat[nb + g], grid.zero) {
             votes[out] = cast_vote(s, nodes[best], grid.zero);

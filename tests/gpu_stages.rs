@@ -348,6 +348,50 @@ fn range_match_matches_mirror_and_kd_tree() {
     }
 }
 
+/// The grid levels and the column/row cut find exactly the brute-force
+/// matches, without a GPU: random nodes, cell borders of several levels,
+/// duplicated features with δ = 0 and radii far below the finest reach.
+#[test]
+fn grid_matches_equal_brute_force_on_the_cpu() {
+    let mut r = rng(7);
+    let mut cases = vec![(
+        random_nodes(&mut r, 4000),
+        random_samples(&mut r, 3000, 3.0),
+        3.0,
+    )];
+    for level in [0, 1, 4, 9] {
+        cases.push(border_case(&mut r, level));
+    }
+    // Samples on nodes' features exactly, with δ = 0, 1e-30 and tiny radii.
+    let nodes = random_nodes(&mut r, 500);
+    let mut samples = random_samples(&mut r, 400, 3.0);
+    for (k, s) in samples.iter_mut().enumerate() {
+        let n = &nodes[k % nodes.len()];
+        s.fxy = n.fxy;
+        s.fz = n.fz;
+        s.delta = [0.0, 1e-30, 1e-6, 1e-3][k % 4];
+    }
+    let mut doubled = nodes.clone();
+    doubled.extend_from_slice(&nodes[..100]);
+    cases.push((doubled, samples, 3.0));
+    for (case, (nodes, samples, delta_max)) in cases.iter().enumerate() {
+        let (_, levels) = plan_and_grid(nodes, *delta_max);
+        let counts = range_match(&levels, nodes, samples);
+        let mut matched = 0;
+        for (s, &count) in samples.iter().zip(&counts) {
+            let brute = if s.delta >= 0.0 {
+                matches_brute_force(s, nodes)
+            } else {
+                Vec::new()
+            };
+            assert_eq!(grid_matches(&levels, nodes, s), brute, "case {case}: {s:?}");
+            assert_eq!(count as usize, brute.len(), "case {case}");
+            matched += brute.len();
+        }
+        assert!(matched > 0, "case {case}: nothing matched");
+    }
+}
+
 /// The scan counter of `maght bench` (issue C2) is the size of the cells
 /// the shader walks, and never less than the matches it finds there.
 #[test]
@@ -386,8 +430,8 @@ fn nodes_scanned_is_the_size_of_the_candidate_cells() {
     }
 }
 
-/// The levels of the feature grid (issue C2): each reaches `LEVEL_RATIO`
-/// times less than the one before with strictly smaller cells, level 0 is
+/// The levels of the feature grid (issue C2): each reaches a power of
+/// `LEVEL_RATIO` less than the one before with strictly smaller cells, level 0 is
 /// the one-level grid of δmax, the byte limit drops finer levels, and a
 /// sample goes to the finest level that still reaches its δ.
 #[test]
@@ -399,8 +443,16 @@ fn grid_levels_shrink_and_samples_pick_the_finest_that_reaches() {
     assert_eq!(plan.levels[0].reach, 3.0);
     for (k, w) in plan.levels.windows(2).enumerate() {
         assert!(w[1].inv_cell > w[0].inv_cell, "level {}", k + 1);
+        // A whole number of steps of LEVEL_RATIO (a step whose cells the
+        // cell budget kept as large is left out).
         let ratio = f64::from(w[1].reach) / f64::from(w[0].reach);
-        assert!((ratio - LEVEL_RATIO).abs() < 1e-6, "level {}", k + 1);
+        let steps = (ratio.ln() / LEVEL_RATIO.ln()).round();
+        assert!(steps >= 1.0, "level {}", k + 1);
+        assert!(
+            (ratio - LEVEL_RATIO.powf(steps)).abs() < 1e-6,
+            "level {}",
+            k + 1
+        );
         // The cell side covers the reach (the 3×3 argument).
         assert!(1.0 / w[1].inv_cell >= w[1].reach);
     }

@@ -8,24 +8,27 @@
 //!
 //! # Levels
 //!
-//! A sample scans the 3×3 cells around its feature, so what it scans grows
-//! with the square of the cell side while what it matches grows with the
-//! square of its own radius δ, which the adaptive radius makes much smaller
-//! than δmax for most samples. So the map is gridded at several levels
-//! ([`GridPlan::levels`]), level `k` for radii up to
+//! A sample scans the cells around its feature (at most 3×3), so what it
+//! scans grows with the square of the cell side while what it matches grows
+//! with the square of its own radius δ, which the adaptive radius makes much
+//! smaller than δmax for most samples. So the map is gridded at several
+//! levels ([`GridPlan::levels`]), level `k` for radii up to
 //! `reach_k = δmax · LEVEL_RATIO^k`, and a sample is matched in the finest
 //! level whose reach is at least its δ ([`level_of`]): its 3×3 block is then
 //! at most `9 · (h_k)² ≈ 9 · (δ / LEVEL_RATIO)²` against the `π δ²` of its
-//! matching disc (about 3.6× on average instead of 9/π · (δmax/δ)²). Levels
-//! are added while they make the cells smaller (the cell budget of
-//! [`max_cells`] stops that for small maps) and while their arrays fit the
-//! byte limit.
+//! matching disc (about 3.6× on average instead of 9/π · (δmax/δ)²), and
+//! the columns and rows it does not come within δ of are left out. A step
+//! is kept only where its cells are smaller than the last kept level's (the
+//! cell budget of [`max_cells`] can keep them as large) and more than one;
+//! levels stop when their arrays would pass the byte limit.
 //!
 //! # Why the block around a sample holds every match
 //!
 //! A sample with radius `δ ≤ reach_k` matches a node when the f32 predicate of
 //! [`is_match`](crate::features::is_match) holds, which implies
-//! `|f_sample − f_node| ≤ δ·(1 + 2⁻²²)` in each coordinate. Cells are
+//! `|f_sample − f_node| ≤ δ·(1 + 2⁻²²)` in each coordinate (or, where `δ²`
+//! underflows, a difference below about 2⁻⁷⁵, which the absolute term of
+//! `reach_in_cells` below covers). Cells are
 //! computed as `floor(fl(fl(f − lo) · inv_cell))` on both sides; each
 //! rounding moves the cell coordinate `u` by at most `|u|·2⁻²⁴`. With the
 //! cell side `h_k = (reach_k + (range + 2·reach_0)·2⁻²⁰)·(1 + 10⁻⁶)`, where
@@ -91,9 +94,10 @@ pub fn max_cells(n_nodes: usize) -> u64 {
     (4 * n_nodes as u64).clamp(4096, 1 << 22)
 }
 
-/// Plans the grid levels for `nodes` and matching radii up to `delta_max`;
-/// each level's `start` array and the levels' node arrays together stay
-/// within `max_bytes` bytes each (level 0 is always planned).
+/// Plans the grid levels for `nodes` and matching radii up to `delta_max`:
+/// the levels' `start` arrays together, and their feature arrays together
+/// (8 bytes per node and level), stay within `max_bytes` bytes each (level
+/// 0 is always planned).
 pub fn grid_plan(nodes: &[MapNode], delta_max: f64, max_bytes: u64) -> GridPlan {
     let candidates: Vec<u32> = (0..nodes.len() as u32)
         .filter(|&i| {
@@ -120,15 +124,22 @@ pub fn grid_plan(nodes: &[MapNode], delta_max: f64, max_bytes: u64) -> GridPlan 
         let reach = (delta_max * LEVEL_RATIO.powi(k as i32)) as f32;
         let params = plan_level(nodes, &candidates, lo, range, reach, outer);
         let cells = u64::from(params.nx) * u64::from(params.ny);
-        start_bytes += 4 * (cells + 1);
-        node_bytes += 8 * n;
+        // A level helps only with smaller cells than the last one kept (the
+        // cell budget can undo a step, and a later one be finer again) and
+        // more than one cell.
         let finer = levels
             .last()
-            .is_none_or(|coarser| params.inv_cell > coarser.inv_cell);
-        let fits = levels.is_empty() || (start_bytes <= max_bytes && node_bytes <= max_bytes);
-        if !(finer && fits) {
+            .is_none_or(|coarser| params.inv_cell > coarser.inv_cell && cells > 1);
+        if !finer {
+            continue;
+        }
+        let fits = levels.is_empty()
+            || (start_bytes + 4 * (cells + 1) <= max_bytes && node_bytes + 8 * n <= max_bytes);
+        if !fits {
             break;
         }
+        start_bytes += 4 * (cells + 1);
+        node_bytes += 8 * n;
         levels.push(params);
     }
     GridPlan {
@@ -248,6 +259,7 @@ pub fn node_cell(n: &MapNode, p: &GridParams) -> u32 {
 
 /// The most candidate nodes any cell of level `level` holds: the GPU
 /// build ranks each node among its cell's nodes, which is quadratic in this.
+/// Panics if `plan` has no level `level`.
 pub fn largest_cell(nodes: &[MapNode], plan: &GridPlan, level: usize) -> u32 {
     let p = plan.levels[level];
     let mut count = vec![0u32; (p.nx * p.ny) as usize];
@@ -261,7 +273,8 @@ pub fn largest_cell(nodes: &[MapNode], plan: &GridPlan, level: usize) -> u32 {
 }
 
 /// CPU mirror of `shaders/feature_grid.wgsl`: a stable counting sort of the
-/// candidate nodes by cell of level `level` of `plan`.
+/// candidate nodes by cell of level `level` of `plan` (which must exist:
+/// panics otherwise).
 pub fn feature_grid(nodes: &[MapNode], plan: &GridPlan, level: usize) -> FeatureGrid {
     let p = plan.levels[level];
     let n_cells = (p.nx * p.ny) as usize;
@@ -310,7 +323,8 @@ impl FeatureLevels {
         }
     }
 
-    /// The grid `sample` is matched in ([`level_of`] its δ).
+    /// The grid `sample` is matched in ([`level_of`] its δ). Panics on an
+    /// empty `levels` (never built: a plan has at least one level).
     pub fn for_sample(&self, sample: &Sample) -> &FeatureGrid {
         let k = level_of(self.levels.iter().map(|g| g.params.reach), sample.delta);
         &self.levels[k]

@@ -19,8 +19,9 @@ pub struct GridParams {
     pub lo_y: f32,
     /// Inverse of the cell side (1/µT).
     pub inv_cell: f32,
-    /// The largest matching radius δ for which the 3×3 neighbourhood of a
-    /// cell is guaranteed to hold every match (µT).
+    /// The largest matching radius δ for which the block of cells around a
+    /// sample (at most 3×3) is guaranteed to hold every match (µT); −∞ for
+    /// an unused entry of the `levels` uniform, which no δ picks.
     pub reach: f32,
     /// Number of cells along `|m_xy|`.
     pub nx: u32,

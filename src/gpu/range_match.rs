@@ -1,5 +1,5 @@
 //! Stage `range_match` (count pass): the number of map nodes each sample
-//! matches, searched in the 3×3 cells of the [feature grid](super::feature_grid)
+//! matches, searched in the (at most 3×3) cells of the [feature grid](super::feature_grid)
 //! around the sample's feature, at the grid level its δ picks
 //! ([`FeatureLevels::for_sample`]), and decided by the exact predicate
 //! [`is_match`](crate::features::is_match) — so the match set is the one the

@@ -17,7 +17,7 @@ pub struct GpuGrid {
     /// of the samples use.
     pub params: GridParams,
     /// Every level's geometry, the `levels` uniform of `range_match` and
-    /// `vote`; unused entries have reach −1, so no sample picks them.
+    /// `vote`; unused entries have reach −∞, so no sample picks them.
     pub(crate) levels: [GridParams; MAX_LEVELS],
     /// The levels' `start` arrays, one after the other.
     pub(crate) start: wgpu::Buffer,
@@ -138,8 +138,10 @@ impl Gpu {
             }
             Ok(())
         })?;
+        // Unused levels reach −∞: `reach >= δ` fails for every δ, the −1 of
+        // a sanitised sample included.
         let unused = GridParams {
-            reach: -1.0,
+            reach: f32::NEG_INFINITY,
             ..GridParams::default()
         };
         let mut levels = [unused; MAX_LEVELS];
