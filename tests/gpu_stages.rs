@@ -324,7 +324,7 @@ fn range_match_matches_mirror_and_kd_tree() {
     for (case, (nodes, samples, delta_max)) in cases.iter().enumerate() {
         let (plan, grid) = plan_and_grid(nodes, *delta_max);
         assert!(nodes.len() < 100 || plan.levels.len() > 4, "case {case}");
-        let gpu_grid = gpu.build_feature_grid(nodes, &plan).unwrap();
+        let gpu_grid = gpu.build_feature_grid(nodes, &plan, &grid).unwrap();
         let want = range_match(&grid, nodes, samples);
         assert_eq!(
             gpu.range_match(&gpu_grid, samples).unwrap(),
@@ -417,7 +417,7 @@ fn nodes_scanned_is_the_size_of_the_candidate_cells() {
         let mut some_scanned = false;
         for (s, &m) in samples.iter().zip(&matches) {
             let grid = levels.for_sample(s);
-            let cells: usize = candidate_cells(grid, s).iter().map(|c| c.len()).sum();
+            let cells: usize = candidate_cells(grid, s).map(|c| c.len()).sum();
             let scanned = nodes_scanned(grid, s);
             assert_eq!(scanned, cells, "case {case}");
             assert!(scanned >= m as usize, "case {case}");
@@ -548,7 +548,7 @@ fn vote_matches_mirror() {
     let (mut bitwise, mut total) = (0usize, 0usize);
     for (case, (nodes, samples, delta_max)) in cases.iter().enumerate() {
         let (plan, grid) = plan_and_grid(nodes, *delta_max);
-        let gpu_grid = gpu.build_feature_grid(nodes, &plan).unwrap();
+        let gpu_grid = gpu.build_feature_grid(nodes, &plan, &grid).unwrap();
         let mut offsets = range_match(&grid, nodes, samples);
         offsets.push(0);
         prefix_sum(&mut offsets);

@@ -191,7 +191,8 @@ impl<'a> GpuLocalizer<'a> {
             localizer.params().delta_max,
             gpu.max_binding().min(GRID_LEVEL_BYTES),
         );
-        let grid = gpu.build_feature_grid(nodes, &plan)?;
+        let host_grid = FeatureLevels::build(nodes, &plan);
+        let grid = gpu.build_feature_grid(nodes, &plan, &host_grid)?;
         let mut node_bound = 0f64;
         let mut cpu_only = None;
         for &i in &plan.candidates {
@@ -210,7 +211,6 @@ impl<'a> GpuLocalizer<'a> {
             node_bound = node_bound.max(f64::from(n.px.abs().max(n.py.abs()).max(n.pz.abs())));
         }
         let caps = caps(&gpu, &options, plan.candidates.len());
-        let host_grid = FeatureLevels::build(nodes, &plan);
         Ok(GpuLocalizer {
             localizer,
             gpu,
@@ -314,11 +314,7 @@ impl<'a> GpuLocalizer<'a> {
             .pool
             .lock()
             .map_err(|_| Error::Gpu("the buffer pool's lock is poisoned".into()))?;
-        let thresholds = if vote_grid.thresholds.is_empty() {
-            vec![0.0f32]
-        } else {
-            vote_grid.thresholds.clone()
-        };
+        let thresholds = vote_grid.upload_thresholds();
         let thresholds_buf = pool.get(&self.gpu, "yaw thresholds", thresholds.len() as u64 * 4);
         self.gpu.write(&thresholds_buf, &thresholds);
         let gpu_vote_grid = GpuVoteGrid {

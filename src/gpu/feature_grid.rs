@@ -257,21 +257,6 @@ pub fn node_cell(n: &MapNode, p: &GridParams) -> u32 {
     cx as u32 * p.ny + cy as u32
 }
 
-/// The most candidate nodes any cell of level `level` holds: the GPU
-/// build ranks each node among its cell's nodes, which is quadratic in this.
-/// Panics if `plan` has no level `level`.
-pub fn largest_cell(nodes: &[MapNode], plan: &GridPlan, level: usize) -> u32 {
-    let p = plan.levels[level];
-    let mut count = vec![0u32; (p.nx * p.ny) as usize];
-    let mut most = 0;
-    for &i in &plan.candidates {
-        let c = &mut count[node_cell(&nodes[i as usize], &p) as usize];
-        *c += 1;
-        most = most.max(*c);
-    }
-    most
-}
-
 /// CPU mirror of `shaders/feature_grid.wgsl`: a stable counting sort of the
 /// candidate nodes by cell of level `level` of `plan` (which must exist:
 /// panics otherwise).

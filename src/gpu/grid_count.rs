@@ -135,6 +135,16 @@ pub struct VoteGrid {
 }
 
 impl VoteGrid {
+    /// [`Self::thresholds`] as uploaded: a storage binding cannot be empty,
+    /// so one unused entry when there are none (the shader reads none then).
+    pub fn upload_thresholds(&self) -> Vec<f32> {
+        if self.thresholds.is_empty() {
+            vec![0.0]
+        } else {
+            self.thresholds.clone()
+        }
+    }
+
     /// The grid for DBSCAN radius `eps`, yaw scale `r` and `min_pts`, for
     /// votes whose `|x|, |y|, |z|` are at most `coord_bound`.
     pub fn new(eps: f64, yaw_scale: f64, min_pts: usize, coord_bound: f64) -> VoteGrid {

@@ -13,46 +13,35 @@ use crate::features::is_match;
 use crate::layout::{MapNode, Sample};
 
 /// The entries of `grid` (positions in [`FeatureGrid::nodes`]) that may
-/// match a sample, cell by cell: the block around its feature ([`neighbour_box`]). Empty for
-/// a sample with a negative or NaN δ, which matches nothing. Complete when
-/// the sample's δ is at most the grid's reach.
-pub fn candidate_cells(grid: &FeatureGrid, sample: &Sample) -> Vec<std::ops::Range<usize>> {
+/// match a sample: for each column of the block around its feature
+/// ([`neighbour_box`]), the run of that column's consecutive cells in the
+/// CSR, as the shader walks them. Empty for a sample with a negative or NaN
+/// δ, which matches nothing. Complete when the sample's δ is at most the
+/// grid's reach.
+pub fn candidate_cells<'a>(
+    grid: &'a FeatureGrid,
+    sample: &Sample,
+) -> impl Iterator<Item = std::ops::Range<usize>> + 'a {
     let p = &grid.params;
-    if sample.delta.is_nan() || sample.delta < 0.0 {
-        return Vec::new();
-    }
-    let [x0, x1, y0, y1] = neighbour_box(sample.fxy, sample.fz, sample.delta, p);
-    let mut cells = Vec::with_capacity(9);
-    for x in x0..=x1 {
-        for y in y0..=y1 {
-            let c = (x as u32 * p.ny + y as u32) as usize;
-            cells.push(grid.start[c] as usize..grid.start[c + 1] as usize);
-        }
-    }
-    cells
+    // `!(δ >= 0)`: negative or NaN.
+    let [x0, x1, y0, y1] = if sample.delta >= 0.0 {
+        neighbour_box(sample.fxy, sample.fz, sample.delta, p)
+    } else {
+        [0, -1, 0, -1]
+    };
+    (x0..=x1).filter(move |_| y0 <= y1).map(move |x| {
+        let row = x as u32 * p.ny;
+        let c0 = (row + y0 as u32) as usize;
+        let c1 = (row + y1 as u32 + 1) as usize;
+        grid.start[c0] as usize..grid.start[c1] as usize
+    })
 }
 
 /// How many entries of `grid` the shader examines for `sample` when it
 /// matches it there (the sizes of [`candidate_cells`]): the work of the
 /// count pass, and again of the vote pass, for one sample.
 pub fn nodes_scanned(grid: &FeatureGrid, sample: &Sample) -> usize {
-    let p = &grid.params;
-    if sample.delta.is_nan() || sample.delta < 0.0 {
-        return 0;
-    }
-    let [x0, x1, y0, y1] = neighbour_box(sample.fxy, sample.fz, sample.delta, p);
-    if x0 > x1 || y0 > y1 {
-        return 0;
-    }
-    (x0..=x1)
-        .map(|x| {
-            // The cells (x, y0..=y1) are consecutive in the CSR.
-            let row = x as u32 * p.ny;
-            let c0 = (row + y0 as u32) as usize;
-            let c1 = (row + y1 as u32 + 1) as usize;
-            (grid.start[c1] - grid.start[c0]) as usize
-        })
-        .sum()
+    candidate_cells(grid, sample).map(|run| run.len()).sum()
 }
 
 /// CPU mirror of `shaders/range_match.wgsl`: the match count of every sample.
@@ -62,7 +51,6 @@ pub fn range_match(levels: &FeatureLevels, nodes: &[MapNode], samples: &[Sample]
         .map(|s| {
             let grid = levels.for_sample(s);
             candidate_cells(grid, s)
-                .into_iter()
                 .flatten()
                 .filter(|&g| is_match(s, &nodes[grid.nodes[g] as usize]))
                 .count() as u32

@@ -4,7 +4,7 @@
 //! record the stages with the same functions as the batch driver.
 
 use super::context::Gpu;
-use super::feature_grid::{FeatureGrid, GridPlan, MAX_LEVELS, feature_grid, largest_cell};
+use super::feature_grid::{FeatureGrid, FeatureLevels, GridPlan, MAX_LEVELS};
 use super::grid_count::{GridCountOutput, VoteGrid, window_layout};
 use super::layout::{CountParams, Dispatch, GridParams, Slot};
 use super::recorder::{Bind, Recorder};
@@ -82,21 +82,33 @@ pub(crate) struct CountBuffers<'a> {
 impl Gpu {
     /// Builds every level of the feature grid of `nodes` on the GPU
     /// (`shaders/feature_grid.wgsl`, level by level) and lays the levels
-    /// out one after the other. A level whose largest cell holds more than
-    /// [`GPU_RANK_CELL`] nodes, or that the GPU did not finish (a loop cut
-    /// short, as llvmpipe does after 65535 iterations), is built by the CPU
-    /// mirror and uploaded instead: the same grid either way.
-    pub fn build_feature_grid(&self, nodes: &[MapNode], plan: &GridPlan) -> Result<GpuGrid> {
-        if plan.levels.is_empty() || plan.levels.len() > MAX_LEVELS {
+    /// out one after the other. `host` is the same plan built by the CPU
+    /// mirror ([`FeatureLevels::build`]), which the caller needs anyway: a
+    /// level whose largest cell holds more than [`GPU_RANK_CELL`] nodes, or
+    /// that the GPU did not finish (a loop cut short, as llvmpipe does after
+    /// 65535 iterations), is uploaded from it instead: the same grid either
+    /// way.
+    pub fn build_feature_grid(
+        &self,
+        nodes: &[MapNode],
+        plan: &GridPlan,
+        host: &FeatureLevels,
+    ) -> Result<GpuGrid> {
+        if plan.levels.is_empty()
+            || plan.levels.len() > MAX_LEVELS
+            || host.levels.len() != plan.levels.len()
+        {
             return Err(Error::Gpu(format!(
-                "feature grid: {} levels (1 to {MAX_LEVELS})",
-                plan.levels.len()
+                "feature grid: {} levels planned, {} built (1 to {MAX_LEVELS})",
+                plan.levels.len(),
+                host.levels.len()
             )));
         }
         let nodes_buf = self.upload("nodes", nodes);
         let mut built = Vec::with_capacity(plan.levels.len());
-        for k in 0..plan.levels.len() {
-            let on_gpu = if largest_cell(nodes, plan, k) <= GPU_RANK_CELL {
+        for (k, level) in host.levels.iter().enumerate() {
+            let largest = level.start.windows(2).map(|c| c[1] - c[0]).max();
+            let on_gpu = if largest.unwrap_or(0) <= GPU_RANK_CELL {
                 let (level, complete) = self.build_level_on_gpu(&nodes_buf, plan, k)?;
                 complete.then_some(level)
             } else {
@@ -105,11 +117,10 @@ impl Gpu {
             built.push(if let Some(level) = on_gpu {
                 level
             } else {
-                let host = feature_grid(nodes, plan, k);
-                let feat: Vec<f32> = host.feat.iter().flatten().copied().collect();
+                let feat: Vec<f32> = level.feat.iter().flatten().copied().collect();
                 GpuLevel {
-                    start: self.upload("grid start", &host.start),
-                    sorted: self.upload("grid nodes", &host.nodes),
+                    start: self.upload("grid start", &level.start),
+                    sorted: self.upload("grid nodes", &level.nodes),
                     feat: self.upload("grid features", &feat),
                 }
             });
@@ -301,14 +312,9 @@ impl Gpu {
 
     /// Uploads the vote grid's thresholds.
     pub(crate) fn upload_vote_grid(&self, grid: &VoteGrid) -> GpuVoteGrid {
-        let thresholds = if grid.thresholds.is_empty() {
-            vec![0.0f32]
-        } else {
-            grid.thresholds.clone()
-        };
         GpuVoteGrid {
             params: grid.params,
-            thresholds: self.upload("yaw thresholds", &thresholds),
+            thresholds: self.upload("yaw thresholds", &grid.upload_thresholds()),
         }
     }
 

@@ -22,7 +22,6 @@ use crate::vote::cast_vote;
 pub fn grid_matches(levels: &FeatureLevels, nodes: &[MapNode], sample: &Sample) -> Vec<u32> {
     let grid = levels.for_sample(sample);
     let mut found: Vec<u32> = candidate_cells(grid, sample)
-        .into_iter()
         .flatten()
         .map(|g| grid.nodes[g])
         .filter(|&j| is_match(sample, &nodes[j as usize]))
