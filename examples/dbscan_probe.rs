@@ -3,9 +3,9 @@
 //! corridor: `cargo run --release --example dbscan_probe -- [room|corridor]`.
 //! Reports the best of `REPS` (default 7) repetitions, in ms per window, to
 //! see through a noisy machine. For a repeatable measure run it under
-//! `valgrind --tool=callgrind --toggle-collect=maght::cluster::dbscan`
+//! `valgrind --tool=callgrind --toggle-collect=maght::cluster::Dbscan::votes`
 //! with `REPS=1`: the instruction count then covers DBSCAN only.
-use maght::cluster::dbscan;
+use maght::cluster::Dbscan;
 use maght::recording::Recording;
 use maght::sim::room::random_transform;
 use maght::sim::scene::SceneKind;
@@ -48,11 +48,13 @@ fn main() {
     let votes: usize = all.iter().map(|v| v.len()).sum();
     let mut best = f64::INFINITY;
     let (mut clusters, mut members) = (0, 0);
+    // One `Dbscan` for every window, as each localizer thread keeps one.
+    let mut dbscan = Dbscan::default();
     for _ in 0..reps {
         let t = std::time::Instant::now();
         (clusters, members) = (0, 0);
         for v in &all {
-            let c = std::hint::black_box(dbscan(v, &loc.dbscan_params()));
+            let c = std::hint::black_box(dbscan.votes(v, &loc.dbscan_params()));
             clusters += c.n_clusters;
             members += c
                 .labels

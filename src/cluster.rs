@@ -141,7 +141,7 @@ use crate::vote::embed;
 pub const NOISE: u32 = u32::MAX;
 
 /// The outcome of DBSCAN on a point set.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Clustering {
     /// Cluster id of each point (`0..n_clusters`), or [`NOISE`].
     pub labels: Vec<u32>,
@@ -207,92 +207,129 @@ pub fn embed_all(votes: &[Vote], yaw_scale: f64) -> Vec<[f32; 5]> {
 
 /// DBSCAN on votes (see the module documentation for the exact semantics).
 pub fn dbscan(votes: &[Vote], params: &DbscanParams) -> Clustering {
-    dbscan_points(
-        &embed_all(votes, params.yaw_scale),
-        params.eps,
-        params.min_pts,
-    )
+    let mut d = Dbscan::default();
+    d.votes(votes, params);
+    d.out
 }
 
 /// DBSCAN on points of R⁵ (see the module documentation for the method
 /// and why its labels are those of the sequential algorithm).
 pub fn dbscan_points(points: &[[f32; 5]], eps: f64, min_pts: usize) -> Clustering {
-    let n = points.len();
-    let mp = u32::try_from(min_pts).unwrap_or(u32::MAX);
-    let grid = Grid::build(points, eps, mp);
-    let ns = grid.len();
-    let nd = grid.dense.len();
+    let mut d = Dbscan::default();
+    d.points(points, eps, min_pts);
+    d.out
+}
 
-    // 1. Core points. The points of dense cells are core; the others count
-    //    their neighbours, exactly until the count reaches `min_pts`.
-    let mut count: Vec<u32> = if grid.regular {
-        vec![1; ns]
-    } else {
-        (0..ns)
-            .map(|k| {
+/// DBSCAN with its working memory kept from call to call: a thread that
+/// clusters window after window through one `Dbscan` allocates nothing once
+/// the buffers have grown to its largest window. [`dbscan`] and
+/// [`dbscan_points`] are the same computation with fresh buffers.
+#[derive(Default)]
+pub struct Dbscan {
+    embedded: Vec<[f32; 5]>,
+    grid: Grid,
+    count: Vec<u32>,
+    pairs: Vec<(u32, u32)>,
+    core: Vec<bool>,
+    parent: Vec<u32>,
+    node_label: Vec<u32>,
+    lab: Vec<u32>,
+    out: Clustering,
+}
+
+impl Dbscan {
+    /// DBSCAN on votes, embedded into R⁵ with the parameters' yaw scale.
+    pub fn votes(&mut self, votes: &[Vote], params: &DbscanParams) -> &Clustering {
+        let mut embedded = std::mem::take(&mut self.embedded);
+        embedded.clear();
+        embedded.extend(votes.iter().map(|v| embed(v, params.yaw_scale as f32)));
+        self.points(&embedded, params.eps, params.min_pts);
+        self.embedded = embedded;
+        &self.out
+    }
+
+    /// DBSCAN on points of R⁵.
+    pub fn points(&mut self, points: &[[f32; 5]], eps: f64, min_pts: usize) -> &Clustering {
+        let mp = u32::try_from(min_pts).unwrap_or(u32::MAX);
+        self.grid.fill(points, eps, mp);
+        let grid = &self.grid;
+        let ns = grid.len();
+        let nd = grid.dense.len();
+
+        // 1. Core points. The points of dense cells are core; the others
+        //    count their neighbours, exactly until the count reaches
+        //    `min_pts`.
+        let count = &mut self.count;
+        count.clear();
+        if grid.regular {
+            count.resize(ns, 1);
+        } else {
+            count.extend((0..ns).map(|k| {
                 let p = grid.point(k);
                 (dist2(&p, &p) <= grid.eps2) as u32
-            })
-            .collect()
-    };
-    let pairs = grid.pairs(&mut count);
-    grid.count_dense(mp, &mut count);
-    let core: Vec<bool> = count.iter().map(|&c| c >= mp).collect();
+            }));
+        }
+        let pairs = &mut self.pairs;
+        grid.pairs(count, pairs);
+        grid.count_dense(mp, count);
+        let core = &mut self.core;
+        core.clear();
+        core.extend(count.iter().map(|&c| c >= mp));
 
-    // 2. Components of core points and dense cells (union-find; node ns + u
-    //    is dense cell u).
-    let mut parent: Vec<u32> = (0..(ns + nd) as u32).collect();
-    for &(a, b) in &pairs {
-        if core[a as usize] && core[b as usize] {
-            union(&mut parent, a, b);
+        // 2. Components of core points and dense cells (union-find; node
+        //    ns + u is dense cell u).
+        let parent = &mut self.parent;
+        parent.clear();
+        parent.extend(0..(ns + nd) as u32);
+        for &(a, b) in pairs.iter() {
+            if core[a as usize] && core[b as usize] {
+                union(parent, a, b);
+            }
         }
-    }
-    grid.join_dense(&core, &mut parent);
+        grid.join_dense(core, parent);
 
-    // 3. Number clusters by their smallest core index.
-    let mut node_label = count; // reused: the counts are no longer needed
-    node_label.clear();
-    node_label.resize(ns + nd, NOISE);
-    let mut lab = vec![NOISE; ns + nd];
-    let mut n_clusters = 0u32;
-    for &v in &grid.node_of {
-        let v = v as usize;
-        if v < ns && !core[v] || lab[v] != NOISE {
-            continue;
+        // 3. Number clusters by their smallest core index.
+        let (node_label, lab) = (&mut self.node_label, &mut self.lab);
+        node_label.clear();
+        node_label.resize(ns + nd, NOISE);
+        lab.clear();
+        lab.resize(ns + nd, NOISE);
+        let mut n_clusters = 0u32;
+        for &v in &grid.node_of {
+            let v = v as usize;
+            if v < ns && !core[v] || lab[v] != NOISE {
+                continue;
+            }
+            let root = find(parent, v as u32) as usize;
+            if node_label[root] == NOISE {
+                node_label[root] = n_clusters;
+                n_clusters += 1;
+            }
+            lab[v] = node_label[root];
         }
-        let root = find(&mut parent, v as u32) as usize;
-        if node_label[root] == NOISE {
-            node_label[root] = n_clusters;
-            n_clusters += 1;
-        }
-        lab[v] = node_label[root];
-    }
 
-    // 4. Border points join the lowest-numbered cluster among their core
-    //    neighbours.
-    for &(a, b) in &pairs {
-        let (a, b) = (a as usize, b as usize);
-        if core[a] && !core[b] {
-            lab[b] = lab[b].min(lab[a]);
-        } else if core[b] && !core[a] {
-            lab[a] = lab[a].min(lab[b]);
+        // 4. Border points join the lowest-numbered cluster among their
+        //    core neighbours.
+        for &(a, b) in pairs.iter() {
+            let (a, b) = (a as usize, b as usize);
+            if core[a] && !core[b] {
+                lab[b] = lab[b].min(lab[a]);
+            } else if core[b] && !core[a] {
+                lab[a] = lab[a].min(lab[b]);
+            }
         }
-    }
-    grid.dense_borders(&core, &mut lab);
+        grid.dense_borders(core, lab);
 
-    let mut labels = vec![NOISE; n];
-    let mut core_out = vec![true; n];
-    for ((&v, l), c) in grid.node_of.iter().zip(&mut labels).zip(&mut core_out) {
-        let v = v as usize;
-        *l = lab[v];
-        if v < ns {
-            *c = core[v];
+        let out = &mut self.out;
+        out.labels.clear();
+        out.core.clear();
+        for &v in &grid.node_of {
+            let v = v as usize;
+            out.labels.push(lab[v]);
+            out.core.push(v >= ns || core[v]);
         }
-    }
-    Clustering {
-        labels,
-        core: core_out,
-        n_clusters: n_clusters as usize,
+        out.n_clusters = n_clusters as usize;
+        &self.out
     }
 }
 
@@ -373,6 +410,7 @@ struct DenseCell {
 /// CSR, cells narrow along x so that the cells searched around a point
 /// hug its ε-neighbourhood, and the dense cells apart. See the module
 /// documentation.
+#[derive(Default)]
 struct Grid {
     eps2: f32,
     /// Whether ε² is a normal f32 and every point finite. Otherwise the
@@ -397,13 +435,28 @@ struct Grid {
     /// Union-find node of each original index: its position, or
     /// `len() + u` for a point of dense cell u.
     node_of: Vec<u32>,
+    /// Working memory of [`Grid::fill`]: each point's cell, the original
+    /// indices of the dense cells' points, and [`find_dense`]'s buffers.
+    cell_xy: Vec<[u32; 2]>,
+    dense_idx: Vec<u32>,
+    keys: Vec<(u64, u32)>,
+    ids: Vec<u32>,
 }
 
 impl Grid {
+    /// A grid of `points` in fresh buffers.
+    #[cfg(test)]
+    fn build(points: &[[f32; 5]], eps: f64, min_pts: u32) -> Grid {
+        let mut grid = Grid::default();
+        grid.fill(points, eps, min_pts);
+        grid
+    }
+
+    /// Sorts `points` into the grid, reusing its buffers.
     // Not inlined, so that profiles show the build and the pair search
     // apart.
     #[inline(never)]
-    fn build(points: &[[f32; 5]], eps: f64, min_pts: u32) -> Grid {
+    fn fill(&mut self, points: &[[f32; 5]], eps: f64, min_pts: u32) {
         let n = points.len();
         let e2 = eps2(eps);
         // The cell argument needs a normal ε² and finite points.
@@ -451,20 +504,22 @@ impl Grid {
         } else {
             ([0, 0], [0.0; 2], 1, 1)
         };
+        (self.eps2, self.regular, self.reach, self.nx, self.ny) = (e2, regular, reach, nx, ny);
         // Non-negative (lo is the minimum) and below the count but for
         // rounding, hence the clamp.
-        let ixy: Vec<[u32; 2]> = points
-            .iter()
-            .map(|p| {
-                let ix = (((p[0] as f64 - lo[0]) * inv[0]) as i64).min(nx as i64 - 1);
-                let iy = (((p[1] as f64 - lo[1]) * inv[1]) as i64).min(ny as i64 - 1);
-                [ix as u32, iy as u32]
-            })
-            .collect();
+        let ixy = &mut self.cell_xy;
+        ixy.clear();
+        ixy.extend(points.iter().map(|p| {
+            let ix = (((p[0] as f64 - lo[0]) * inv[0]) as i64).min(nx as i64 - 1);
+            let iy = (((p[1] as f64 - lo[1]) * inv[1]) as i64).min(ny as i64 - 1);
+            [ix as u32, iy as u32]
+        }));
         let cell = |b: &[u32; 2]| b[1] as usize * nx + b[0] as usize;
         let cells = nx * ny;
-        let mut start = vec![0u32; cells + 1];
-        for b in &ixy {
+        let start = &mut self.start;
+        start.clear();
+        start.resize(cells + 1, 0);
+        for b in ixy.iter() {
             start[cell(b) + 1] += 1;
         }
         for c in 0..cells {
@@ -473,7 +528,9 @@ impl Grid {
         // Counting sort: stable, so points keep index order within a cell.
         // `start[c]` serves as the fill cursor of cell c and ends up at the
         // start of cell c + 1; shifting it back restores the starts.
-        let mut order = vec![0u32; n];
+        let order = &mut self.order;
+        order.clear();
+        order.resize(n, 0);
         for (i, b) in ixy.iter().enumerate() {
             let slot = &mut start[cell(b)];
             order[*slot as usize] = i as u32;
@@ -484,12 +541,13 @@ impl Grid {
 
         // Dense cells: only where a search cell holds at least `min_pts`
         // points, grouped by the fine cell of (y, z, c, s) inside it.
-        let mut dense = Vec::new();
-        let mut dense_pts = Vec::new();
-        let mut dense_idx: Vec<u32> = Vec::new();
+        let (dense, dense_pts, dense_idx) =
+            (&mut self.dense, &mut self.dense_pts, &mut self.dense_idx);
+        dense.clear();
+        dense_pts.clear();
+        dense_idx.clear();
         if regular && min_pts >= 2 {
             let inv_side = 1.0 / (eps / 5f64.sqrt() * (1.0 - 1.0 / 1024.0));
-            let mut scratch: Vec<(u64, u32)> = Vec::new();
             let mut a = 0;
             while a < n {
                 let c = cell(&ixy[order[a] as usize]);
@@ -501,7 +559,7 @@ impl Grid {
                         inv_side,
                         min_pts,
                         e2,
-                        &mut scratch,
+                        (&mut self.keys, &mut self.ids),
                         |members, lo, hi| {
                             let first = dense_pts.len() as u32;
                             for &i in members {
@@ -521,10 +579,12 @@ impl Grid {
                 a = b;
             }
         }
-        let mut node_of = vec![0u32; n];
+        let node_of = &mut self.node_of;
+        node_of.clear();
+        node_of.resize(n, 0);
         if !dense.is_empty() {
             // Take the points of dense cells out of the grid.
-            for &i in &dense_idx {
+            for &i in dense_idx.iter() {
                 node_of[i as usize] = 1;
             }
             let mut removed = 0;
@@ -548,20 +608,9 @@ impl Grid {
                 node_of[i as usize] = (ns + u) as u32;
             }
         }
-        Grid {
-            eps2: e2,
-            regular,
-            reach,
-            nx,
-            ny,
-            start,
-            ix: order.iter().map(|&i| ixy[i as usize][0]).collect(),
-            cols: gather_cols(points, &order),
-            order,
-            dense,
-            dense_pts,
-            node_of,
-        }
+        self.ix.clear();
+        self.ix.extend(order.iter().map(|&i| ixy[i as usize][0]));
+        gather_cols(points, order, &mut self.cols);
     }
 
     /// Number of points in the grid.
@@ -588,7 +637,7 @@ impl Grid {
         )
     }
 
-    /// Every neighbour pair of the grid once, as positions, with each
+    /// Writes into `pairs` every neighbour pair of the grid once, as positions, with each
     /// pair added to both counts.
     ///
     /// For the point at position k the search covers its own row from
@@ -598,13 +647,13 @@ impl Grid {
     /// run's end are masked off; the padding after the last point makes
     /// every chunk whole).
     #[inline(never)]
-    fn pairs<'a>(&'a self, count: &mut [u32]) -> Vec<(u32, u32)> {
+    fn pairs<'a>(&'a self, count: &mut [u32], pairs: &mut Vec<(u32, u32)>) {
         let ns = self.len();
         let len = ns + LANES;
         let [x, y, z, c, s] = &self.cols;
         let (x, y, z, c, s) = (&x[..len], &y[..len], &z[..len], &c[..len], &s[..len]);
         let e2 = self.eps2;
-        let mut pairs = Vec::with_capacity(ns);
+        pairs.clear();
         let mut runs = [(0, 0); 8];
         for iy in 0..self.ny {
             let (row_a, row_b) = (
@@ -651,7 +700,6 @@ impl Grid {
                 count[k] += ck;
             }
         }
-        pairs
     }
 
     /// How many points of dense cell `d` are neighbours of `q`, counted up
@@ -776,7 +824,7 @@ fn find_dense(
     inv_side: f64,
     min_pts: u32,
     e2: f32,
-    scratch: &mut Vec<(u64, u32)>,
+    (scratch, ids): (&mut Vec<(u64, u32)>, &mut Vec<u32>),
     mut found: impl FnMut(&[u32], [f32; 5], [f32; 5]),
 ) {
     scratch.clear();
@@ -789,7 +837,6 @@ fn find_dense(
         (key, i)
     }));
     scratch.sort_unstable();
-    let mut ids = Vec::new();
     let mut r = 0;
     while r < scratch.len() {
         let mut e = r + 1;
@@ -800,7 +847,7 @@ fn find_dense(
             ids.clear();
             ids.extend(scratch[r..e].iter().map(|&(_, i)| i));
             let (mut lo, mut hi) = (points[ids[0] as usize], points[ids[0] as usize]);
-            for &i in &ids {
+            for &i in ids.iter() {
                 let p = &points[i as usize];
                 for d in 0..5 {
                     lo[d] = lo[d].min(p[d]);
@@ -809,19 +856,21 @@ fn find_dense(
             }
             // The clique test: see the module documentation.
             if dist2(&lo, &hi) <= e2 {
-                found(&ids, lo, hi);
+                found(ids, lo, hi);
             }
         }
         r = e;
     }
 }
 
-/// The coordinates of `points` in `order`, one array per dimension, with
-/// [`LANES`] zeros of padding.
-fn gather_cols(points: &[[f32; 5]], order: &[u32]) -> [Vec<f32>; 5] {
-    let n = order.len();
-    let mut cols: [Vec<f32>; 5] = std::array::from_fn(|_| vec![0.0; n + LANES]);
-    let [x, y, z, c, s] = &mut cols;
+/// Writes into `cols` the coordinates of `points` in `order`, one array
+/// per dimension, with [`LANES`] zeros of padding.
+fn gather_cols(points: &[[f32; 5]], order: &[u32], cols: &mut [Vec<f32>; 5]) {
+    for col in cols.iter_mut() {
+        col.clear();
+        col.resize(order.len() + LANES, 0.0);
+    }
+    let [x, y, z, c, s] = cols;
     let rows = x
         .iter_mut()
         .zip(y.iter_mut())
@@ -832,7 +881,6 @@ fn gather_cols(points: &[[f32; 5]], order: &[u32]) -> [Vec<f32>; 5] {
         let p = &points[i as usize];
         (*x, *y, *z, *c, *s) = (p[0], p[1], p[2], p[3], p[4]);
     }
-    cols
 }
 
 /// Lower and upper bounds of [`dist2`] from `q` to the points of dense
@@ -920,7 +968,9 @@ mod tests {
         assert!(in_dense >= 150, "{in_dense} points in dense cells");
         assert_eq!(grid.len() + in_dense, pts.len());
         let mut count = vec![1; grid.len()];
-        assert!(grid.pairs(&mut count).len() < 30 * 30);
+        let mut pairs = Vec::new();
+        grid.pairs(&mut count, &mut pairs);
+        assert!(pairs.len() < 30 * 30);
         assert_eq!(
             dbscan_points(&pts, 0.5, 8),
             dbscan_brute_force(&pts, 0.5, 8)

@@ -82,7 +82,14 @@ impl FeatureIndex {
 
     /// Appends to `out` the indices of all nodes matching `sample`
     /// ([`is_match`]), in increasing index order (the canonical vote order).
-    pub fn matches(&self, sample: &Sample, nodes: &[MapNode], out: &mut Vec<u32>) {
+    /// `set` is a per-thread buffer, left empty again.
+    pub fn matches(
+        &self,
+        sample: &Sample,
+        nodes: &[MapNode],
+        set: &mut NodeSet,
+        out: &mut Vec<u32>,
+    ) {
         // A negative or NaN radius matches nothing.
         if self.len == 0 || sample.delta.is_nan() || sample.delta < 0.0 {
             return;
@@ -90,20 +97,64 @@ impl FeatureIndex {
         // Search slightly wider than δ so that the tree's own rounding can
         // never drop a node; is_match then decides exactly.
         let r = sample.delta * (1.0 + 1e-5) + 1e-6;
-        let start = out.len();
-        let found = self
-            .tree
+        set.fit(self.len);
+        self.tree
             .query(&[sample.fxy, sample.fz])
             .within::<SquaredEuclidean<f32>>(r * r)
             .unsorted()
-            .execute();
-        out.extend(
-            found
-                .into_iter()
-                .map(|item| item.item)
-                .filter(|&j| is_match(sample, &nodes[j as usize])),
-        );
-        out[start..].sort_unstable();
+            .visit(|item| {
+                if is_match(sample, &nodes[item.item as usize]) {
+                    set.insert(item.item);
+                }
+            });
+        set.drain_into(out);
+    }
+}
+
+/// A set of node indices reused from sample to sample. The tree finds a
+/// sample's matches in its own order; collecting them here and reading them
+/// back word by word gives them in increasing index order without a sort
+/// (which cost as much as the tree search itself).
+#[derive(Debug, Default)]
+pub struct NodeSet {
+    words: Vec<u64>,
+    /// Words `lo..hi` may hold members; all others are zero.
+    lo: usize,
+    hi: usize,
+}
+
+impl NodeSet {
+    /// Makes room for indices below `len`.
+    fn fit(&mut self, len: usize) {
+        let words = len.div_ceil(64);
+        if self.words.len() < words {
+            self.words.resize(words, 0);
+        }
+    }
+
+    /// Adds `j` (below the `len` given to [`NodeSet::fit`]).
+    #[inline]
+    fn insert(&mut self, j: u32) {
+        let w = (j >> 6) as usize;
+        if self.lo >= self.hi {
+            (self.lo, self.hi) = (w, w + 1);
+        } else {
+            self.lo = self.lo.min(w);
+            self.hi = self.hi.max(w + 1);
+        }
+        self.words[w] |= 1 << (j & 63);
+    }
+
+    /// Appends the members to `out` in increasing order and empties the set.
+    fn drain_into(&mut self, out: &mut Vec<u32>) {
+        for w in self.lo..self.hi {
+            let mut bits = std::mem::take(&mut self.words[w]);
+            while bits != 0 {
+                out.push((w as u32) << 6 | bits.trailing_zeros());
+                bits &= bits - 1;
+            }
+        }
+        (self.lo, self.hi) = (0, 0);
     }
 }
 

@@ -5,7 +5,7 @@
 mod common;
 
 use common::clustered_windows;
-use maght::features::{FeatureIndex, matches_brute_force};
+use maght::features::{FeatureIndex, NodeSet, matches_brute_force};
 use maght::gpu::feature_grid::{FeatureLevels, GridPlan, LEVEL_RATIO, MAX_LEVELS, grid_plan};
 use maght::gpu::grid_count::{VoteGrid, compact, grid_count};
 use maght::gpu::layout::{CountParams, Dispatch, GridParams, Slot};
@@ -333,9 +333,10 @@ fn range_match_matches_mirror_and_kd_tree() {
         );
         // The grid finds exactly what the k-d tree and brute force find.
         let index = FeatureIndex::build(nodes);
+        let mut set = NodeSet::default();
         for (s, &count) in samples.iter().zip(&want) {
             let mut tree = Vec::new();
-            index.matches(s, nodes, &mut tree);
+            index.matches(s, nodes, &mut set, &mut tree);
             let brute = if s.delta >= 0.0 {
                 matches_brute_force(s, nodes)
             } else {

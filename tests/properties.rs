@@ -1,8 +1,10 @@
 //! Property tests of the algebra and of the search structures against
 //! brute-force oracles.
 
-use maght::cluster::{dbscan_brute_force, dbscan_points, embed_all};
-use maght::features::{FeatureIndex, adaptive_radius, feature, heading, matches_brute_force};
+use maght::cluster::{Dbscan, dbscan_brute_force, dbscan_points, embed_all};
+use maght::features::{
+    FeatureIndex, NodeSet, adaptive_radius, feature, heading, matches_brute_force,
+};
 use maght::layout::{MapNode, Sample, Vote};
 use maght::transform::{GravityTransform, angle_diff, wrap_angle};
 use nalgebra::Vector3;
@@ -100,10 +102,12 @@ proptest! {
             px: 0.0, py: 0.0, pz: 0.0, hx: 1.0, hy: 0.0, fxy: q(a), fz: q(b), pad: 0.0,
         }).collect();
         let index = FeatureIndex::build(&nodes);
+        // One set for all queries, as a thread reuses it.
+        let mut set = NodeSet::default();
         for &(a, b, d) in &queries {
             let sample = Sample { px: 0.0, py: 0.0, pz: 0.0, hx: 1.0, hy: 0.0, fxy: q(a), fz: q(b), delta: q(d) };
             let mut got = Vec::new();
-            index.matches(&sample, &nodes, &mut got);
+            index.matches(&sample, &nodes, &mut set, &mut got);
             prop_assert_eq!(got, matches_brute_force(&sample, &nodes));
         }
     }
@@ -134,11 +138,7 @@ proptest! {
             votes.push(Vote { x, y, z, c: psi.cos(), s: psi.sin() });
         }
         let pts = embed_all(&votes, 5.0);
-        let fast = dbscan_points(&pts, eps, min_pts);
-        let slow = dbscan_brute_force(&pts, eps, min_pts);
-        prop_assert_eq!(&fast.core, &slow.core);
-        prop_assert_eq!(&fast.labels, &slow.labels);
-        prop_assert_eq!(fast.n_clusters, slow.n_clusters);
+        assert_dbscan_exact(&pts, eps, min_pts)?;
     }
 }
 
@@ -192,10 +192,20 @@ fn dbscan_joins_clusters_across_the_yaw_cut() {
     assert!(c.labels.iter().all(|&l| l == 0));
 }
 
+thread_local! {
+    /// One [`Dbscan`] for all the cases a test runs on its thread, as a
+    /// localizer thread keeps one for window after window: anything left
+    /// over from an earlier point set would show as a difference.
+    static REUSED: std::cell::RefCell<Dbscan> = std::cell::RefCell::default();
+}
+
 /// The labels of [`dbscan_points`] and of the oracle, compared label for
-/// label, with the point set in the message when they differ.
+/// label, with the point set in the message when they differ; and those of
+/// a [`Dbscan`] reused from case to case, which must be the same.
 fn assert_dbscan_exact(pts: &[[f32; 5]], eps: f64, min_pts: usize) -> Result<(), TestCaseError> {
     let fast = dbscan_points(pts, eps, min_pts);
+    let reused = REUSED.with_borrow_mut(|d| d.points(pts, eps, min_pts).clone());
+    prop_assert_eq!(&reused, &fast, "a reused Dbscan differs from a fresh one");
     let slow = dbscan_brute_force(pts, eps, min_pts);
     prop_assert_eq!(
         &fast.core,

@@ -7,7 +7,7 @@ use super::grid_count::{HEADING_TOLERANCE, VoteGrid, table_size, window_layout};
 use super::layout::Slot;
 use super::recorder::BindCache;
 use super::stages::{CountBuffers, GpuGrid, GpuVoteGrid};
-use crate::cluster::dbscan;
+use crate::cluster::Dbscan;
 use crate::error::{Error, Result};
 use crate::estimate::estimate;
 use crate::layout::{Sample, Vote};
@@ -331,10 +331,9 @@ impl<'a> GpuLocalizer<'a> {
                     let done: Vec<(usize, Candidate)> = job
                         .windows
                         .par_iter()
-                        .map(|(i, votes, range)| {
+                        .map_init(Dbscan::default, |dbscan, (i, votes, range)| {
                             let cand = &job.candidates[range.clone()];
-                            let clustering = dbscan(cand, &dp);
-                            let est = estimate(cand, &clustering);
+                            let est = estimate(cand, dbscan.votes(cand, &dp));
                             (
                                 *i,
                                 self.localizer

@@ -21,11 +21,11 @@
 
 pub mod decision;
 
-use crate::cluster::{DbscanParams, dbscan};
+use crate::cluster::{Dbscan, DbscanParams};
 use crate::confidence::Features;
 use crate::error::{Error, Result};
 use crate::estimate::{ClusterEstimate, estimate};
-use crate::features::{FeatureIndex, adaptive_radius, feature, heading};
+use crate::features::{FeatureIndex, NodeSet, adaptive_radius, feature, heading};
 use crate::layout::{MapNode, Sample, Vote};
 use crate::map::MagneticMap;
 use crate::map::interp::FieldInterpolator;
@@ -177,9 +177,11 @@ pub struct Localizer {
 /// Reusable buffers for one thread.
 #[derive(Default)]
 struct Scratch {
+    set: NodeSet,
     offsets: Vec<u32>,
     matched: Vec<u32>,
     votes: Vec<Vote>,
+    dbscan: Dbscan,
 }
 
 impl Localizer {
@@ -311,7 +313,8 @@ impl Localizer {
         scratch.votes.clear();
         scratch.offsets.push(0);
         for s in &window.samples {
-            self.index.matches(s, &self.nodes, &mut scratch.matched);
+            self.index
+                .matches(s, &self.nodes, &mut scratch.set, &mut scratch.matched);
             scratch.offsets.push(scratch.matched.len() as u32);
         }
         cast_votes(
@@ -330,8 +333,8 @@ impl Localizer {
 
     fn candidate_with(&self, window: &PreparedWindow, scratch: &mut Scratch) -> Candidate {
         self.cast(window, scratch);
-        let clustering = dbscan(&scratch.votes, &self.dbscan_params());
-        let est = estimate(&scratch.votes, &clustering);
+        let clustering = scratch.dbscan.votes(&scratch.votes, &self.dbscan_params());
+        let est = estimate(&scratch.votes, clustering);
         self.candidate_from(window, scratch.votes.len(), est)
     }
 
@@ -349,7 +352,8 @@ impl Localizer {
         scratch.votes.clear();
         scratch.offsets.push(0);
         for s in &window.samples {
-            self.index.matches(s, &self.nodes, &mut scratch.matched);
+            self.index
+                .matches(s, &self.nodes, &mut scratch.set, &mut scratch.matched);
             scratch.offsets.push(scratch.matched.len() as u32);
         }
         let t1 = Instant::now();
@@ -361,9 +365,9 @@ impl Localizer {
             &mut scratch.votes,
         );
         let t2 = Instant::now();
-        let clustering = dbscan(&scratch.votes, &self.dbscan_params());
+        let clustering = scratch.dbscan.votes(&scratch.votes, &self.dbscan_params());
         let t3 = Instant::now();
-        let est = estimate(&scratch.votes, &clustering);
+        let est = estimate(&scratch.votes, clustering);
         let result = self.candidate_from(window, scratch.votes.len(), est);
         let t4 = Instant::now();
         times.matching += (t1 - t0).as_secs_f64();

@@ -9,8 +9,9 @@
 //! number of unknowns of an unconstrained quadratic, so the fit stays local
 //! (about two lattice steps) and well conditioned.
 //!
-//! The models are fitted once per map; evaluating the field and its
-//! Jacobian at a point takes the model of the nearest node. This serves the
+//! Each node's model is fitted once, when a query first needs it;
+//! evaluating the field and its Jacobian at a point takes the model of the
+//! nearest node. This serves the
 //! pose refinement and the particle filter, which both query the map at
 //! arbitrary points many times.
 
@@ -18,7 +19,7 @@ use crate::map::MagneticMap;
 use crate::map::grid::NodeGrid;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
-use rayon::prelude::*;
+use std::sync::OnceLock;
 
 /// Number of harmonic basis fields.
 const K: usize = 15;
@@ -39,7 +40,11 @@ pub struct FieldInterpolator {
     /// tree; the tree serves the rest (edges, outside, sparse maps).
     grid: Option<NodeGrid>,
     positions: Vec<Vector3<f64>>,
-    coefficients: Vec<[f64; K]>,
+    fields: Vec<Vector3<f64>>,
+    /// Each node's model coefficients, once fitted.
+    models: Vec<OnceLock<[f64; K]>>,
+    /// The lattice step the fits are scaled by (m).
+    lambda: f64,
     /// Queries farther than this from every node get no field (m).
     max_distance: f64,
 }
@@ -134,69 +139,82 @@ fn basis_derivatives(d: &Vector3<f64>) -> [SMatrix<f64, 3, K>; 3] {
 }
 
 impl FieldInterpolator {
-    /// Fits the local models. `lambda` is the lattice step: neighbours within
-    /// `2.5 λ` enter each fit with Gaussian weights of width `λ`, and queries
-    /// farther than `1.5 λ` from every node are outside the map.
+    /// Prepares the local models. `lambda` is the lattice step: neighbours
+    /// within `2.5 λ` enter each fit with Gaussian weights of width `λ`, and
+    /// queries farther than `1.5 λ` from every node are outside the map.
+    ///
+    /// A node's model is fitted the first time a query needs it and kept:
+    /// a localization touches only the nodes along its windows' paths, so
+    /// fitting all of them up front was most of a short run's start-up. The
+    /// fit is a pure function of the map, so when it happens changes no
+    /// value.
     pub fn new(map: &MagneticMap, lambda: f64) -> FieldInterpolator {
         let pts: Vec<[f64; 3]> = map.positions.iter().map(|p| [p.x, p.y, p.z]).collect();
         let tree =
             ImmutableKdTree::<f64, 3>::new_from_slice(&pts).expect("map size checked on read");
-        let radius = 2.5 * lambda;
-        // Scale offsets by λ inside the fit so the normal equations are well
-        // conditioned whatever the units.
-        let scale = lambda;
-        let coefficients: Vec<[f64; K]> = (0..map.len())
-            .into_par_iter()
-            .map(|i| {
-                let p0 = map.positions[i];
-                let near = tree
-                    .query(&pts[i])
-                    .within::<SquaredEuclidean<f64>>(radius * radius)
-                    .unsorted()
-                    .execute();
-                let mut ata = SMatrix::<f64, K, K>::zeros();
-                let mut atb = SVector::<f64, K>::zeros();
-                for item in &near {
-                    let j = item.item as usize;
-                    let d = (map.positions[j] - p0) / scale;
-                    let w = (-0.5 * d.norm_squared()).exp();
-                    let a = basis(&d);
-                    ata += w * a.transpose() * a;
-                    atb += w * a.transpose() * map.fields[j];
-                }
-                // A light ridge keeps the fit defined at the edge of the map,
-                // where neighbours lie on one side only; it pulls unobserved
-                // curvature terms towards zero rather than towards noise.
-                for k in 3..K {
-                    ata[(k, k)] += 1e-3;
-                }
-                let c = ata.cholesky().map(|ch| ch.solve(&atb)).unwrap_or_else(|| {
-                    let mut c = SVector::<f64, K>::zeros();
-                    c.fixed_rows_mut::<3>(0).copy_from(&map.fields[i]);
-                    c
-                });
-                let mut out = [0.0; K];
-                for k in 0..K {
-                    // Undo the scaling: term k has degree deg(k) − 1 in d.
-                    let degree = if k < 3 {
-                        0
-                    } else if k < 8 {
-                        1
-                    } else {
-                        2
-                    };
-                    out[k] = c[k] / scale.powi(degree);
-                }
-                out
-            })
-            .collect();
         FieldInterpolator {
             tree,
             grid: NodeGrid::new(&map.positions, lambda),
             positions: map.positions.clone(),
-            coefficients,
+            fields: map.fields.clone(),
+            models: (0..map.len()).map(|_| OnceLock::new()).collect(),
+            lambda,
             max_distance: 1.5 * lambda,
         }
+    }
+
+    /// The model of node `i`, fitted on first use.
+    fn model(&self, i: usize) -> &[f64; K] {
+        self.models[i].get_or_init(|| self.fit(i))
+    }
+
+    /// Fits the model of node `i` to it and its neighbours.
+    fn fit(&self, i: usize) -> [f64; K] {
+        let radius = 2.5 * self.lambda;
+        // Scale offsets by λ inside the fit so the normal equations are well
+        // conditioned whatever the units.
+        let scale = self.lambda;
+        let p0 = self.positions[i];
+        let near = self
+            .tree
+            .query(&[p0.x, p0.y, p0.z])
+            .within::<SquaredEuclidean<f64>>(radius * radius)
+            .unsorted()
+            .execute();
+        let mut ata = SMatrix::<f64, K, K>::zeros();
+        let mut atb = SVector::<f64, K>::zeros();
+        for item in &near {
+            let j = item.item as usize;
+            let d = (self.positions[j] - p0) / scale;
+            let w = (-0.5 * d.norm_squared()).exp();
+            let a = basis(&d);
+            ata += w * a.transpose() * a;
+            atb += w * a.transpose() * self.fields[j];
+        }
+        // A light ridge keeps the fit defined at the edge of the map, where
+        // neighbours lie on one side only; it pulls unobserved curvature
+        // terms towards zero rather than towards noise.
+        for k in 3..K {
+            ata[(k, k)] += 1e-3;
+        }
+        let c = ata.cholesky().map(|ch| ch.solve(&atb)).unwrap_or_else(|| {
+            let mut c = SVector::<f64, K>::zeros();
+            c.fixed_rows_mut::<3>(0).copy_from(&self.fields[i]);
+            c
+        });
+        let mut out = [0.0; K];
+        for k in 0..K {
+            // Undo the scaling: term k has degree deg(k) − 1 in d.
+            let degree = if k < 3 {
+                0
+            } else if k < 8 {
+                1
+            } else {
+                2
+            };
+            out[k] = c[k] / scale.powi(degree);
+        }
+        out
     }
 
     /// The field and its Jacobian at `p`, from the model of the nearest
@@ -240,10 +258,7 @@ impl FieldInterpolator {
             }
         };
         let d = p - self.positions[i];
-        Some((
-            d,
-            SVector::<f64, K>::from_column_slice(&self.coefficients[i]),
-        ))
+        Some((d, SVector::<f64, K>::from_column_slice(self.model(i))))
     }
 }
 
