@@ -24,13 +24,16 @@ use std::fs::File;
 use std::io::Write;
 use std::path::Path;
 
+/// The most columns a numeric table reads (TUM's eight).
+pub const MAX_COLUMNS: usize = 8;
+
 /// One numeric data row of a table, with the 1-based line it came from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NumericRow {
     /// 1-based line number in the file.
     pub line: u64,
-    /// The row's values, in column order.
-    pub values: Vec<f64>,
+    /// The row's values in column order, zero past the columns read.
+    pub values: [f64; MAX_COLUMNS],
 }
 
 /// How a numeric table file is laid out.
@@ -41,7 +44,8 @@ pub(crate) struct TableFormat<'a> {
     pub header: Option<&'a [&'a str]>,
     /// Column names used in error messages (and the required header).
     pub columns: &'a [&'a str],
-    /// Optional trailing columns that are parsed when present.
+    /// Optional trailing columns that are parsed when present (with
+    /// `columns`, at most [`MAX_COLUMNS`]).
     pub optional: &'a [&'a str],
     /// Whether lines starting with `#` are comments.
     pub comments: bool,
@@ -131,13 +135,19 @@ pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<Numer
         .comment(format.comments.then_some(b'#'))
         .from_reader(std::io::BufReader::new(file));
 
-    let mut records = reader.records();
+    // One record, refilled line after line, and values in a fixed array: a
+    // map or a recording has up to millions of lines, and a fresh record
+    // and value vector for each cost a quarter of the instructions of
+    // reading a 10⁶-node map.
+    let mut record = csv::StringRecord::new();
+    let mut next =
+        |record: &mut csv::StringRecord| reader.read_record(record).map_err(|e| csv_error(path, e));
     let mut optional_present = 0;
     if let Some(header) = format.header {
-        let first = match records.next() {
-            None => return Err(Error::input(path, "empty file (no header line)")),
-            Some(r) => r.map_err(|e| csv_error(path, e))?,
-        };
+        if !next(&mut record)? {
+            return Err(Error::input(path, "empty file (no header line)"));
+        }
+        let first = &record;
         let line = first.position().map_or(1, |p| p.line());
         let names: Vec<&str> = first.iter().map(str::trim).collect();
         if names.len() < header.len() || names[..header.len()] != *header {
@@ -162,10 +172,10 @@ pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<Numer
         }
     }
 
-    let wanted = format.columns.len() + optional_present;
+    debug_assert!(format.columns.len() + format.optional.len() <= MAX_COLUMNS);
+    let wanted = (format.columns.len() + optional_present).min(MAX_COLUMNS);
     let mut rows = Vec::new();
-    for record in records {
-        let record = record.map_err(|e| csv_error(path, e))?;
+    while next(&mut record)? {
         let line = record.position().map_or(0, |p| p.line());
         // A fully blank line (e.g. a trailing newline pair) is skipped.
         if record.len() == 1 && record[0].trim().is_empty() {
@@ -183,7 +193,7 @@ pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<Numer
                 ),
             ));
         }
-        let mut values = Vec::with_capacity(wanted);
+        let mut values = [0.0; MAX_COLUMNS];
         for (i, name) in format
             .columns
             .iter()
@@ -192,7 +202,7 @@ pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<Numer
             .enumerate()
         {
             let text = record.get(i).unwrap_or("");
-            values.push(parse_number(path, line, name, text)?);
+            values[i] = parse_number(path, line, name, text)?;
         }
         rows.push(NumericRow { line, values });
     }
