@@ -31,6 +31,7 @@ fn main() {
     )
     .unwrap();
     let localizer = Localizer::new(&map, &params).unwrap();
+    localizer.fit_field_models();
     let windows: Vec<_> = rec
         .windows(&params.windows())
         .iter()

@@ -87,6 +87,8 @@ pub fn scene(
         Path::new("bench walk"),
     )?;
     let localizer = Localizer::new(&map, params)?;
+    // Per-window costs of the steady state: no first-use model fits.
+    localizer.fit_field_models();
     let spec = p.windows();
     let n = rec.window_count(&spec).min(windows_wanted.max(1));
     let windows = (0..n)

@@ -224,7 +224,7 @@ pub fn dbscan_points(points: &[[f32; 5]], eps: f64, min_pts: usize) -> Clusterin
 /// clusters window after window through one `Dbscan` allocates nothing once
 /// the buffers have grown to its largest window. [`dbscan`] and
 /// [`dbscan_points`] are the same computation with fresh buffers.
-#[derive(Default)]
+#[derive(Debug, Default)]
 pub struct Dbscan {
     embedded: Vec<[f32; 5]>,
     grid: Grid,
@@ -395,6 +395,7 @@ fn near_lanes(p: &[f32; 5], q: [&[f32; LANES]; 5], e2: f32) -> u32 {
 /// A cell of the fine grid (see the module documentation) holding at least
 /// `min_pts` points and checked to be a clique: its points are all core and
 /// one component, and they are kept out of the search grid.
+#[derive(Debug)]
 struct DenseCell {
     /// Its points are `dense_pts[start..end]`.
     start: u32,
@@ -410,7 +411,7 @@ struct DenseCell {
 /// CSR, cells narrow along x so that the cells searched around a point
 /// hug its ε-neighbourhood, and the dense cells apart. See the module
 /// documentation.
-#[derive(Default)]
+#[derive(Debug, Default)]
 struct Grid {
     eps2: f32,
     /// Whether ε² is a normal f32 and every point finite. Otherwise the

@@ -213,6 +213,9 @@ pub fn localize(
                 ..*params
             };
             let localizer = Localizer::new(&sim.map, &params)?;
+            // The runtime column is the steady state per window, as the
+            // particle filter's (whose models are all fitted up front).
+            localizer.fit_field_models();
             let timed = OneThreadEach::new(&localizer);
             let results = timed.locate_recording(&recording)?;
             Ok((results, timed.ms_per_window(n)))

@@ -124,8 +124,13 @@ pub struct NodeSet {
 }
 
 impl NodeSet {
-    /// Makes room for indices below `len`.
+    /// Makes room for indices below `len`, and empties a set that a panic
+    /// left part-filled.
     fn fit(&mut self, len: usize) {
+        if self.lo < self.hi {
+            self.words[self.lo..self.hi].fill(0);
+            (self.lo, self.hi) = (0, 0);
+        }
         let words = len.div_ceil(64);
         if self.words.len() < words {
             self.words.resize(words, 0);

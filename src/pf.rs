@@ -322,6 +322,9 @@ impl ParticleFilter {
         let (lo, hi) = map.bounds().ok_or(Error::EmptyMap)?;
         let height = pf.height.unwrap_or(0.5 * (lo.z + hi.z));
         let interp = FieldInterpolator::new(map, params.lambda);
+        // The particles roam the whole map: fit every node's model now, on
+        // all cores, rather than one at a time as particles reach them.
+        interp.fit_all();
         let cell = params.lambda;
         let nx = ((hi.x - lo.x) / cell).floor() as usize + 1;
         let ny = ((hi.y - lo.y) / cell).floor() as usize + 1;

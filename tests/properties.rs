@@ -102,12 +102,10 @@ proptest! {
             px: 0.0, py: 0.0, pz: 0.0, hx: 1.0, hy: 0.0, fxy: q(a), fz: q(b), pad: 0.0,
         }).collect();
         let index = FeatureIndex::build(&nodes);
-        // One set for all queries, as a thread reuses it.
-        let mut set = NodeSet::default();
         for &(a, b, d) in &queries {
             let sample = Sample { px: 0.0, py: 0.0, pz: 0.0, hx: 1.0, hy: 0.0, fxy: q(a), fz: q(b), delta: q(d) };
             let mut got = Vec::new();
-            index.matches(&sample, &nodes, &mut set, &mut got);
+            MATCH_SET.with_borrow_mut(|set| index.matches(&sample, &nodes, set, &mut got));
             prop_assert_eq!(got, matches_brute_force(&sample, &nodes));
         }
     }
@@ -193,6 +191,9 @@ fn dbscan_joins_clusters_across_the_yaw_cut() {
 }
 
 thread_local! {
+    /// One [`NodeSet`] for all queries of all cases (maps of every size),
+    /// as a localizer thread keeps one for sample after sample.
+    static MATCH_SET: std::cell::RefCell<NodeSet> = std::cell::RefCell::default();
     /// One [`Dbscan`] for all the cases a test runs on its thread, as a
     /// localizer thread keeps one for window after window: anything left
     /// over from an earlier point set would show as a difference.

@@ -227,7 +227,8 @@ pub struct PreparedMap {
 }
 
 impl PreparedMap {
-    /// Fits the field model of `map`, whose lattice step is `lambda`.
+    /// Prepares the field model of `map`, whose lattice step is `lambda`
+    /// (each node's model is fitted when first needed).
     pub fn new(map: MagneticMap, lambda: f64) -> Result<PreparedMap> {
         if map.is_empty() {
             return Err(Error::EmptyMap);
@@ -251,6 +252,8 @@ impl PreparedMap {
     /// at the node: a physical (curl- and divergence-free) smoother over
     /// about two lattice steps.
     pub fn smoothed(&self) -> MagneticMap {
+        // Every node is queried: fit all models at once, on all cores.
+        self.interp.fit_all();
         MagneticMap {
             positions: self.map.positions.clone(),
             fields: self

@@ -8,6 +8,8 @@ use std::io::Write;
 use std::path::Path;
 
 const COLUMNS: &[&str] = &["t", "mx", "my", "mz"];
+// Every column fits a row of the table reader.
+const _: () = assert!(COLUMNS.len() <= super::MAX_COLUMNS);
 
 /// Reads a magnetometer CSV; timestamps must strictly increase.
 pub fn read_mag(path: &Path) -> Result<Vec<MagSample>> {

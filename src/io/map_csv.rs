@@ -24,6 +24,8 @@ const META_PREFIX: &str = "# maght-map";
 
 const COLUMNS: &[&str] = &["x", "y", "z", "mx", "my", "mz"];
 const OPTIONAL: &[&str] = &["std"];
+// Every column fits a row of the table reader.
+const _: () = assert!(COLUMNS.len() + OPTIONAL.len() <= super::MAX_COLUMNS);
 
 /// Reads a map CSV.
 pub fn read_map(path: &Path) -> Result<MagneticMap> {

@@ -9,6 +9,8 @@ use std::io::Write;
 use std::path::Path;
 
 const COLUMNS: &[&str] = &["timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw"];
+// Every column fits a row of the table reader.
+const _: () = assert!(COLUMNS.len() <= super::MAX_COLUMNS);
 
 /// Reads a TUM trajectory. Quaternions are normalised; one whose norm is far
 /// from 1 (below 0.5 or above 1.5) is rejected as a sign of a corrupt line or

@@ -229,6 +229,13 @@ impl Localizer {
         })
     }
 
+    /// Fits every map node's field model now, on all cores, instead of when
+    /// a window's refinement first needs it: for timings of the steady
+    /// state. Results do not change.
+    pub fn fit_field_models(&self) {
+        self.interp.fit_all();
+    }
+
     /// The parameters.
     pub fn params(&self) -> &Params {
         &self.params

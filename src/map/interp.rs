@@ -9,9 +9,9 @@
 //! number of unknowns of an unconstrained quadratic, so the fit stays local
 //! (about two lattice steps) and well conditioned.
 //!
-//! Each node's model is fitted once, when a query first needs it;
-//! evaluating the field and its Jacobian at a point takes the model of the
-//! nearest node. This serves the
+//! Each node's model is fitted once, when a query first needs it (or all
+//! at once, [`FieldInterpolator::fit_all`]); evaluating the field and its
+//! Jacobian at a point takes the model of the nearest node. This serves the
 //! pose refinement and the particle filter, which both query the map at
 //! arbitrary points many times.
 
@@ -19,6 +19,7 @@ use crate::map::MagneticMap;
 use crate::map::grid::NodeGrid;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use rayon::prelude::*;
 use std::sync::OnceLock;
 
 /// Number of harmonic basis fields.
@@ -161,6 +162,15 @@ impl FieldInterpolator {
             lambda,
             max_distance: 1.5 * lambda,
         }
+    }
+
+    /// Fits every node's model now, on all cores, instead of on first use:
+    /// for work that touches the whole map (the particle filter, a
+    /// smoothed map) and for timings of the steady state.
+    pub fn fit_all(&self) {
+        (0..self.models.len()).into_par_iter().for_each(|i| {
+            self.model(i);
+        });
     }
 
     /// The model of node `i`, fitted on first use.
