@@ -321,12 +321,17 @@ impl Dbscan {
         grid.dense_borders(core, lab);
 
         let out = &mut self.out;
+        let n = grid.node_of.len();
         out.labels.clear();
+        out.labels.resize(n, NOISE);
         out.core.clear();
-        for &v in &grid.node_of {
+        out.core.resize(n, true);
+        for ((&v, l), c) in grid.node_of.iter().zip(&mut out.labels).zip(&mut out.core) {
             let v = v as usize;
-            out.labels.push(lab[v]);
-            out.core.push(v >= ns || core[v]);
+            *l = lab[v];
+            if v < ns {
+                *c = core[v];
+            }
         }
         out.n_clusters = n_clusters as usize;
         &self.out
@@ -654,7 +659,12 @@ impl Grid {
         let [x, y, z, c, s] = &self.cols;
         let (x, y, z, c, s) = (&x[..len], &y[..len], &z[..len], &c[..len], &s[..len]);
         let e2 = self.eps2;
-        pairs.clear();
+        // Filled as a local vector (its length stays in a register across
+        // the loop, which it does not behind the reference) and handed back.
+        let mut found = std::mem::take(pairs);
+        found.clear();
+        // About one pair per point: room for that up front.
+        found.reserve(ns);
         let mut runs = [(0, 0); 8];
         for iy in 0..self.ny {
             let (row_a, row_b) = (
@@ -692,7 +702,7 @@ impl Grid {
                             let hit = m + mask.trailing_zeros() as usize;
                             count[hit] += 1;
                             ck += 1;
-                            pairs.push((k as u32, hit as u32));
+                            found.push((k as u32, hit as u32));
                             mask &= mask - 1;
                         }
                         m += LANES;
@@ -701,6 +711,7 @@ impl Grid {
                 count[k] += ck;
             }
         }
+        *pairs = found;
     }
 
     /// How many points of dense cell `d` are neighbours of `q`, counted up
