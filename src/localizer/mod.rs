@@ -315,15 +315,26 @@ impl Localizer {
     }
 
     fn cast(&self, window: &PreparedWindow, scratch: &mut Scratch) {
+        self.match_samples(window, scratch);
+        self.cast_matched(window, scratch);
+    }
+
+    /// The matched nodes of every sample (the paper's range search), in
+    /// CSR form in `scratch.offsets` / `scratch.matched`.
+    fn match_samples(&self, window: &PreparedWindow, scratch: &mut Scratch) {
         scratch.offsets.clear();
         scratch.matched.clear();
-        scratch.votes.clear();
         scratch.offsets.push(0);
         for s in &window.samples {
             self.index
                 .matches(s, &self.nodes, &mut scratch.set, &mut scratch.matched);
             scratch.offsets.push(scratch.matched.len() as u32);
         }
+    }
+
+    /// One vote per matched pair, into `scratch.votes`.
+    fn cast_matched(&self, window: &PreparedWindow, scratch: &mut Scratch) {
+        scratch.votes.clear();
         cast_votes(
             &window.samples,
             &self.nodes,
@@ -354,23 +365,9 @@ impl Localizer {
         times: &mut CpuStageTimes,
     ) -> Candidate {
         let t0 = Instant::now();
-        scratch.offsets.clear();
-        scratch.matched.clear();
-        scratch.votes.clear();
-        scratch.offsets.push(0);
-        for s in &window.samples {
-            self.index
-                .matches(s, &self.nodes, &mut scratch.set, &mut scratch.matched);
-            scratch.offsets.push(scratch.matched.len() as u32);
-        }
+        self.match_samples(window, scratch);
         let t1 = Instant::now();
-        cast_votes(
-            &window.samples,
-            &self.nodes,
-            &scratch.offsets,
-            &scratch.matched,
-            &mut scratch.votes,
-        );
+        self.cast_matched(window, scratch);
         let t2 = Instant::now();
         let clustering = scratch.dbscan.votes(&scratch.votes, &self.dbscan_params());
         let t3 = Instant::now();
