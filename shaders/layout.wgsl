@@ -58,14 +58,32 @@ struct GridParams {
 // Most feature-grid levels (gpu::feature_grid::MAX_LEVELS).
 const MAX_LEVELS: u32 = 16u;
 
-// The level of the feature grid a sample is matched in (`sample_level` in
-// range_match.wgsl and vote.wgsl): its geometry, where its cells begin in the
-// concatenated `start` array, and where its entries begin in the
-// concatenated node and feature arrays.
+// The level of the feature grid a sample is matched in (`sample_level`):
+// its geometry, where its cells begin in the concatenated `start` array, and
+// where its entries begin in the concatenated node and feature arrays.
 struct Level {
     grid: GridParams,
     start_base: u32,
     node_base: u32,
+}
+
+// The level a sample of radius `delta` is matched in: the finest whose reach
+// is at least δ (unused levels reach −∞), with where its cells and entries
+// begin. `grid_levels` is the stage's `levels` uniform, passed by value (a
+// function cannot take a uniform by pointer); range_match.wgsl and vote.wgsl
+// call it once per sample. CPU mirror: `gpu::feature_grid::level_of`.
+fn sample_level(grid_levels: array<GridParams, MAX_LEVELS>, delta: f32) -> Level {
+    var k = 0u;
+    for (var j = 1u; j < MAX_LEVELS; j++) {
+        if grid_levels[j].reach >= delta {
+            k = j;
+        }
+    }
+    var start_base = 0u;
+    for (var j = 0u; j < k; j++) {
+        start_base += grid_levels[j].nx * grid_levels[j].ny + 1u;
+    }
+    return Level(grid_levels[k], start_base, k * grid_levels[0].n_grid);
 }
 
 // What one dispatch works on (src/gpu/layout.rs Dispatch).

@@ -23,24 +23,6 @@
 @group(0) @binding(5) var<storage, read_write> counts: array<u32>;
 @group(0) @binding(6) var<storage, read_write> status: array<u32>;
 
-// The level a sample of radius `delta` is matched in: the finest whose reach
-// is at least δ (unused levels reach −∞), with where its cells and
-// entries begin. The same function is in vote.wgsl (a function cannot take
-// the uniform array by pointer); CPU mirror: `gpu::feature_grid::level_of`.
-fn sample_level(delta: f32) -> Level {
-    var k = 0u;
-    for (var j = 1u; j < MAX_LEVELS; j++) {
-        if levels[j].reach >= delta {
-            k = j;
-        }
-    }
-    var start_base = 0u;
-    for (var j = 0u; j < k; j++) {
-        start_base += levels[j].nx * levels[j].ny + 1u;
-    }
-    return Level(levels[k], start_base, k * levels[0].n_grid);
-}
-
 @compute @workgroup_size(256)
 fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -63,7 +45,7 @@ fn main(
     // Samples that cannot match anything carry a negative δ (the host maps
     // NaN δ and unmatchable features to -1), as `FeatureIndex::matches`.
     if s.delta >= 0.0 {
-        let lv = sample_level(s.delta);
+        let lv = sample_level(levels, s.delta);
         let grid = lv.grid;
         let b = neighbour_box(s.fxy, s.fz, s.delta, grid);
         // Entries past the end of `feat` are never visited.

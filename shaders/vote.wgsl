@@ -34,21 +34,6 @@ fn cast_vote(s: Sample, n: MapNode, zero: u32) -> Vote {
     return Vote(n.px - rx, n.py - ry, n.pz - s.pz, c, sn);
 }
 
-// As in range_match.wgsl (CPU mirror: `gpu::feature_grid::level_of`).
-fn sample_level(delta: f32) -> Level {
-    var k = 0u;
-    for (var j = 1u; j < MAX_LEVELS; j++) {
-        if levels[j].reach >= delta {
-            k = j;
-        }
-    }
-    var start_base = 0u;
-    for (var j = 0u; j < k; j++) {
-        start_base += levels[j].nx * levels[j].ny + 1u;
-    }
-    return Level(levels[k], start_base, k * levels[0].n_grid);
-}
-
 @compute @workgroup_size(256)
 fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -67,7 +52,7 @@ fn main(
     if !(s.delta >= 0.0) {
         return;
     }
-    let lv = sample_level(s.delta);
+    let lv = sample_level(levels, s.delta);
     let grid = lv.grid;
     let b = neighbour_box(s.fxy, s.fz, s.delta, grid);
     if b.x > b.y || b.z > b.w {

@@ -197,8 +197,8 @@ fn plan_level(
 /// The level a sample of radius `delta` is matched in, given the levels'
 /// reaches (coarsest first): the finest whose reach is at least `delta` (0
 /// when none is, which only a radius above δmax could cause).
-/// `sample_level` in `shaders/range_match.wgsl` and `shaders/vote.wgsl`,
-/// with the same comparisons.
+/// `sample_level` in `shaders/layout.wgsl` (called by the range-match and vote
+/// stages), with the same comparisons.
 pub fn level_of(reaches: impl IntoIterator<Item = f32>, delta: f32) -> usize {
     let mut level = 0;
     for (k, reach) in reaches.into_iter().enumerate() {
