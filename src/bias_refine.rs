@@ -161,7 +161,9 @@ pub fn refine_offset(
         ..*params
     };
     let localizer = Localizer::new(map, &params)?;
-    let interp = FieldInterpolator::new(map, params.lambda);
+    // The localizer's own field models (the same map and λ): one set of
+    // fits serves both the windows' refinement and the offset's residuals.
+    let interp = localizer.field_model();
     let spec = params.windows();
     let mut delta = Vector3::zeros();
     let mut outcome = MapRefinement::NotEnough {
@@ -200,7 +202,7 @@ pub fn refine_offset(
         );
         let windows_per_independent = (params.length / (every as f64 * params.stride)).max(1.0);
         let offsets = window_offsets(
-            &interp,
+            interp,
             &results,
             odometry,
             &current,

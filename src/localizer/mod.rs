@@ -236,6 +236,12 @@ impl Localizer {
         self.interp.fit_all();
     }
 
+    /// The map's local field models, which the refinement and the
+    /// confidence query.
+    pub(crate) fn field_model(&self) -> &FieldInterpolator {
+        &self.interp
+    }
+
     /// The parameters.
     pub fn params(&self) -> &Params {
         &self.params
