@@ -18,7 +18,7 @@
 use crate::error::{Error, Result};
 use crate::eval::{EvalOptions, Stats, evaluate};
 use crate::io::{mag_csv, results, tum, write_atomic, write_json};
-use crate::localizer::BatchLocalizer;
+use crate::localizer::{BatchLocalizer, Localizer};
 use crate::mag_bias::{BiasOptions, BiasReport, MagBias};
 use crate::map::MagneticMap;
 use crate::params::Params;
@@ -511,7 +511,7 @@ pub fn run_batch(
         // deterministic) so that its summary says what its results used.
         let mut report = None;
         let outcome =
-            prepare(entry, spec, map, &params, &options.bias_options).and_then(|prepared| {
+            prepare(entry, spec, backend.localizer(), &options.bias_options).and_then(|prepared| {
                 report = Some(prepared.report.clone());
                 // The row's own correction is part of its key: a changed
                 // `mag_bias` column is localized again.
@@ -641,19 +641,17 @@ pub struct Prepared {
 
 /// Reads one recording's files and applies `spec` to its magnetometer
 /// (see [`crate::bias_refine::resolve_with_map`]; `auto`'s map step runs
-/// against `map` with `params`).
+/// on `localizer`, the batch's own).
 pub fn prepare(
     entry: &ManifestEntry,
     spec: &MagBias,
-    map: &MagneticMap,
-    params: &Params,
+    localizer: &Localizer,
     options: &BiasOptions,
 ) -> Result<Prepared> {
     let (odometry, mag, body_from_mag) = read_recording(entry)?;
     let (mag, report) = crate::bias_refine::resolve_with_map(
         spec,
-        map,
-        params,
+        localizer,
         &odometry,
         &mag,
         &body_from_mag,

@@ -37,11 +37,9 @@ use crate::error::Result;
 use crate::localizer::decision::decide;
 use crate::localizer::{Localizer, PreparedWindow, WindowResult};
 use crate::mag_bias::{BiasOptions, BiasReport, MagBias, resolve};
-use crate::map::MagneticMap;
 use crate::map::interp::FieldInterpolator;
-use crate::params::Params;
 use crate::recording::{MagSample, Recording};
-use crate::trajectory::Trajectory;
+use crate::trajectory::{StampedPose, Trajectory};
 use nalgebra::{UnitQuaternion, Vector3};
 use rayon::prelude::*;
 use std::path::Path;
@@ -100,10 +98,13 @@ pub enum MapRefinement {
 
 /// The per-window offsets left in `mag` given the windows' poses, in the
 /// body frame (`body_from_mag` times the magnetometer-frame offset).
+/// `poses` holds the odometry interpolated at each sample's time (`None`
+/// outside its span), computed once for every round: the windows overlap,
+/// so each sample lies in `length / stride` of them.
 fn window_offsets(
     interp: &FieldInterpolator,
     results: &[WindowResult],
-    odometry: &Trajectory,
+    poses: &[Option<StampedPose>],
     mag: &[MagSample],
     body_from_mag: &UnitQuaternion<f64>,
     min_inside: f64,
@@ -115,8 +116,8 @@ fn window_offsets(
             let first = mag.partition_point(|m| m.t < r.t_start);
             let end = mag.partition_point(|m| m.t <= r.t_end);
             let (mut sum, mut inside, mut total) = (Vector3::zeros(), 0usize, 0usize);
-            for m in &mag[first..end] {
-                let Some(pose) = odometry.interpolate(m.t) else {
+            for (m, pose) in mag[first..end].iter().zip(&poses[first..end]) {
+                let Some(pose) = pose else {
                     continue;
                 };
                 total += 1;
@@ -142,29 +143,32 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 /// Fits the offset left in `mag` (already corrected by the map-free
-/// estimate) against `map`, localizing with `params` but no confidence
-/// rejection. `source` names the magnetometer file in errors.
+/// estimate) against the map of `localizer`, localizing with its parameters
+/// but no confidence rejection. `source` names the magnetometer file in
+/// errors.
 ///
-/// Errors: those of [`Recording::new`], [`Recording::require_windows`]
-/// and [`Localizer::new`].
+/// The caller's localizer is the one its own run uses afterwards: one
+/// feature index serves both, and the field models the map step fits are
+/// already there for the run's refinement (a batch builds one for all its
+/// recordings).
+///
+/// Errors: those of [`Recording::new`] and [`Recording::require_windows`].
 pub fn refine_offset(
-    map: &MagneticMap,
-    params: &Params,
+    localizer: &Localizer,
     odometry: &Trajectory,
     mag: &[MagSample],
     body_from_mag: &UnitQuaternion<f64>,
     source: &Path,
     options: &MapRefineOptions,
 ) -> Result<MapRefinement> {
-    let params = Params {
-        min_confidence: 0.0,
-        ..*params
-    };
-    let localizer = Localizer::new(map, &params)?;
+    // `decide` below gets no confidence threshold: the localizer itself
+    // does not depend on it.
+    let params = localizer.params();
     // The localizer's own field models (the same map and λ): one set of
     // fits serves both the windows' refinement and the offset's residuals.
     let interp = localizer.field_model();
     let spec = params.windows();
+    let poses: Vec<Option<StampedPose>> = mag.iter().map(|m| odometry.interpolate(m.t)).collect();
     let mut delta = Vector3::zeros();
     let mut outcome = MapRefinement::NotEnough {
         reason: "no round was run".into(),
@@ -204,7 +208,7 @@ pub fn refine_offset(
         let offsets = window_offsets(
             interp,
             &results,
-            odometry,
+            &poses,
             &current,
             body_from_mag,
             options.min_inside,
@@ -263,14 +267,12 @@ pub fn refine_offset(
 }
 
 /// `mag_bias::resolve`, then, for an `auto` estimate, [`refine_offset`]
-/// against `map`: the samples corrected by both, and the report of both.
-/// A map step that cannot be made leaves the map-free estimate, with the
-/// reason in `map_note`.
-#[allow(clippy::too_many_arguments)]
+/// against the map of `localizer`: the samples corrected by both, and the
+/// report of both. A map step that cannot be made leaves the map-free
+/// estimate, with the reason in `map_note`.
 pub fn resolve_with_map(
     spec: &MagBias,
-    map: &MagneticMap,
-    params: &Params,
+    localizer: &Localizer,
     odometry: &Trajectory,
     mag: &[MagSample],
     body_from_mag: &UnitQuaternion<f64>,
@@ -282,8 +284,7 @@ pub fn resolve_with_map(
         return Ok((corrected, report));
     }
     match refine_offset(
-        map,
-        params,
+        localizer,
         odometry,
         &corrected,
         body_from_mag,

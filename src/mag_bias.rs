@@ -711,6 +711,53 @@ struct Placed {
     x: Matrix3xX<f64>,
 }
 
+/// `d = a − b` for two 3 × k matrices, into the column-major slice `d`.
+fn difference_into(d: &mut [f64], a: &Matrix3xX<f64>, b: &Matrix3xX<f64>) {
+    for ((d, &a), &b) in d.iter_mut().zip(a.as_slice()).zip(b.as_slice()) {
+        *d = a - b;
+    }
+}
+
+/// `acc += (dᵀ·d)·f` for the 3 × k column-major slice `d` (`acc` k × k).
+///
+/// The fit's per-sample loops run this instead of nalgebra's
+/// `d.transpose() * &d * f`, which allocates three matrices per sample
+/// (most of the map-free estimate's time went to `malloc` and `free`). The
+/// operations and their order are nalgebra's (its product of matrices
+/// this small is one axpy per row of `d`: `((d₀ᵢd₀ⱼ + d₁ᵢd₁ⱼ) + d₂ᵢd₂ⱼ)`,
+/// then the scaling, then the sum), so results are the same to the bit.
+fn add_gram(acc: &mut DMatrix<f64>, d: &[f64], f: f64) {
+    let k = acc.nrows();
+    for j in 0..k {
+        let dj = &d[3 * j..3 * j + 3];
+        for i in 0..k {
+            let di = &d[3 * i..3 * i + 3];
+            acc[(i, j)] += (di[0] * dj[0] + di[1] * dj[1] + di[2] * dj[2]) * f;
+        }
+    }
+}
+
+/// `acc += (dᵀ·v)·f` for the 3 × k column-major slice `d` (see [`add_gram`]).
+fn add_projection(acc: &mut DVector<f64>, d: &[f64], v: &Vector3<f64>, f: f64) {
+    for (i, a) in acc.iter_mut().enumerate() {
+        let di = &d[3 * i..3 * i + 3];
+        *a += (di[0] * v[0] + di[1] * v[1] + di[2] * v[2]) * f;
+    }
+}
+
+/// `d·β` for the 3 × k column-major slice `d`, in nalgebra's order (one
+/// axpy per column: `(d₀β₀ + d₁β₁) + …`).
+fn times(d: &[f64], beta: &DVector<f64>) -> Vector3<f64> {
+    let mut y = Vector3::zeros();
+    for (j, &b) in beta.iter().enumerate() {
+        let dj = &d[3 * j..3 * j + 3];
+        for c in 0..3 {
+            y[c] = if j == 0 { dj[c] * b } else { dj[c] * b + y[c] };
+        }
+    }
+    y
+}
+
 /// Per-bin weighted means.
 struct Bins {
     /// Bin of each sample.
@@ -795,7 +842,9 @@ impl Problem<'_> {
             let b = self.bins.of[i];
             m.count[b] += w[i];
             m.z[b] += s.z * w[i];
-            m.x[b] += &s.x * w[i];
+            for (acc, &v) in m.x[b].as_mut_slice().iter_mut().zip(s.x.as_slice()) {
+                *acc += v * w[i];
+            }
         }
         for b in 0..nb {
             if m.count[b] > 0.0 {
@@ -810,15 +859,16 @@ impl Problem<'_> {
     fn within(&self, w: &[f64], means: &Means, keep: &dyn Fn(usize) -> bool) -> Normal {
         let mut n = Normal::zeros(self.k);
         let s2 = self.options.noise_sigma.powi(2);
+        let mut dx = vec![0.0; 3 * self.k];
         for (i, s) in self.samples.iter().enumerate() {
             let b = self.bins.of[i];
             if !keep(b) || w[i] == 0.0 {
                 continue;
             }
-            let dx = &s.x - &means.x[b];
+            difference_into(&mut dx, &s.x, &means.x[b]);
             let dz = s.z - means.z[b];
-            n.a += dx.transpose() * &dx * (w[i] / s2);
-            n.r += dx.transpose() * dz * (w[i] / s2);
+            add_gram(&mut n.a, &dx, w[i] / s2);
+            add_projection(&mut n.r, &dx, &dz, w[i] / s2);
         }
         n
     }
@@ -929,27 +979,52 @@ impl Block {
 /// forward substitution from row `j` down (its rows above `j` are zero).
 /// A sixth of the work of the full inverse that the leave-one-out residuals
 /// used to take, which was half the time of the map-free estimate.
+///
+/// The columns are substituted [`LANES`] at a time, side by side, so that
+/// each column of `L` is read once per group instead of once per column
+/// (the loop was bound by those reads). A column started at the group's
+/// first row has only zeros above its own `j`, and substituting zeros
+/// leaves every value as it was (`x − l·0 = x`, `0/l = 0`), so each
+/// column's operations and results are those of substituting it alone
+/// (tested against that, bit for bit).
 fn inverse_diagonal(l: &DMatrix<f64>) -> DVector<f64> {
     let n = l.nrows();
-    let mut x = vec![0.0; n];
-    DVector::from_iterator(
-        n,
-        (0..n).map(|j| {
-            x[j..].fill(0.0);
-            x[j] = 1.0;
-            // Column-oriented: column `c` of `L` is contiguous in memory.
-            for c in j..n {
-                let v = x[c] / l[(c, c)];
-                x[c] = v;
-                let col = l.column(c);
-                for (xi, &lic) in x[c + 1..].iter_mut().zip(col.as_slice()[c + 1..].iter()) {
-                    *xi -= lic * v;
+    // Row-major n × LANES: row i holds the group's columns' entries i.
+    let mut x = vec![[0.0f64; LANES]; n];
+    let mut diag = DVector::zeros(n);
+    for j0 in (0..n).step_by(LANES) {
+        let lanes = LANES.min(n - j0);
+        for row in &mut x[j0..] {
+            *row = [0.0; LANES];
+        }
+        for b in 0..lanes {
+            x[j0 + b][b] = 1.0;
+        }
+        // Column-oriented: column `c` of `L` is contiguous in memory.
+        for c in j0..n {
+            let d = l[(c, c)];
+            let mut v = x[c];
+            for vb in &mut v {
+                *vb /= d;
+            }
+            x[c] = v;
+            let col = l.column(c);
+            for (xi, &lic) in x[c + 1..].iter_mut().zip(col.as_slice()[c + 1..].iter()) {
+                for (xib, &vb) in xi.iter_mut().zip(&v) {
+                    *xib -= lic * vb;
                 }
             }
-            x[j..].iter().map(|v| v * v).sum()
-        }),
-    )
+        }
+        for b in 0..lanes {
+            diag[j0 + b] = x[j0 + b..].iter().map(|row| row[b] * row[b]).sum();
+        }
+    }
+    diag
 }
+
+/// Columns of `L⁻¹` that [`inverse_diagonal`] substitutes together (one
+/// AVX-512 register of f64).
+const LANES: usize = 8;
 
 /// A fit in one parameterisation: the parameters, their covariance and what
 /// the robust fit did.
@@ -1017,9 +1092,11 @@ fn fit(problem: &Problem) -> Option<Fit> {
         // Residuals: within bins, then of the bins.
         let mut chi2 = 0.0;
         let mut e_samples = vec![0.0; n];
+        let mut dx = vec![0.0; 3 * k];
         for (i, s) in problem.samples.iter().enumerate() {
             let b = problem.bins.of[i];
-            let r = (s.z - means.z[b]) - (&s.x - &means.x[b]) * &beta;
+            difference_into(&mut dx, &s.x, &means.x[b]);
+            let r = (s.z - means.z[b]) - times(&dx, &beta);
             chi2 += w[i] * r.norm_squared() / sn2;
             e_samples[i] = r.norm() / (3.0 * sn2).sqrt();
         }
@@ -1093,11 +1170,18 @@ fn fit(problem: &Problem) -> Option<Fit> {
 fn diversity(x: &[Matrix3xX<f64>]) -> DMatrix<f64> {
     let k = x[0].ncols();
     let n = x.len() as f64;
-    let mean = x.iter().fold(Matrix3xX::zeros(k), |a, xi| a + xi) / n;
-    x.iter().fold(DMatrix::zeros(k, k), |a, xi| {
-        let d = xi - &mean;
-        a + d.transpose() * d
-    }) / n
+    let mut mean = Matrix3xX::zeros(k);
+    for xi in x {
+        mean += xi;
+    }
+    mean /= n;
+    let mut acc = DMatrix::zeros(k, k);
+    let mut d = vec![0.0; 3 * k];
+    for xi in x {
+        difference_into(&mut d, xi, &mean);
+        add_gram(&mut acc, &d, 1.0);
+    }
+    acc / n
 }
 
 /// Eigenvalues ascending, with their eigenvectors as columns.
@@ -1421,13 +1505,35 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal};
 
+    /// [`inverse_diagonal`] one column at a time (its earlier form).
+    fn inverse_diagonal_by_columns(l: &DMatrix<f64>) -> DVector<f64> {
+        let n = l.nrows();
+        let mut x = vec![0.0; n];
+        DVector::from_iterator(
+            n,
+            (0..n).map(|j| {
+                x[j..].fill(0.0);
+                x[j] = 1.0;
+                for c in j..n {
+                    let v = x[c] / l[(c, c)];
+                    x[c] = v;
+                    let col = l.column(c);
+                    for (xi, &lic) in x[c + 1..].iter_mut().zip(col.as_slice()[c + 1..].iter()) {
+                        *xi -= lic * v;
+                    }
+                }
+                x[j..].iter().map(|v| v * v).sum()
+            }),
+        )
+    }
+
     #[test]
     fn inverse_diagonal_is_that_of_the_inverse() {
         // A GP covariance of random points (as the blocks build it) and a
         // random SPD matrix: the forward substitution against the inverse.
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let u = rand_distr::Uniform::new(0.0, 5.0).unwrap();
-        for n in [1, 2, 7, 60] {
+        for n in [1, 2, 7, 8, 9, 60, 133] {
             let p: Vec<Vector3<f64>> = (0..n)
                 .map(|_| Vector3::new(u.sample(&mut rng), u.sample(&mut rng), 0.0))
                 .collect();
@@ -1439,6 +1545,8 @@ mod tests {
             for k in [gp, spd] {
                 let chol = k.clone().cholesky().unwrap();
                 let fast = inverse_diagonal(chol.l_dirty());
+                // Bit for bit what substituting one column at a time gives.
+                assert_eq!(fast, inverse_diagonal_by_columns(chol.l_dirty()), "n {n}");
                 let full = chol.inverse().diagonal();
                 for j in 0..n {
                     assert!(

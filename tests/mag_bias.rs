@@ -193,10 +193,10 @@ fn auto_on_raw(
     options: &BiasOptions,
 ) -> maght::mag_bias::BiasReport {
     let (odo, mag) = read(walk, "odo.tum", "mag_raw.csv");
+    let localizer = maght::Localizer::new(map, params).unwrap();
     maght::bias_refine::resolve_with_map(
         &maght::mag_bias::MagBias::Auto,
-        map,
-        params,
+        &localizer,
         &odo,
         &mag,
         &UnitQuaternion::identity(),

@@ -356,12 +356,10 @@ pub fn parse_mag_bias(text: &str) -> Result<maght::mag_bias::MagBias, String> {
 pub const DEFAULT_MAG_BIAS: &str = "auto";
 
 /// Applies `spec` to one recording's magnetometer samples and says what was
-/// done on stderr.
-#[allow(clippy::too_many_arguments)]
+/// done on stderr; `auto`'s map step runs on `localizer`.
 pub fn correct_mag(
     spec: &maght::mag_bias::MagBias,
-    map: &maght::MagneticMap,
-    params: &Params,
+    localizer: &maght::Localizer,
     odometry: &maght::trajectory::Trajectory,
     mag: &[maght::recording::MagSample],
     body_from_mag: &UnitQuaternion<f64>,
@@ -377,8 +375,7 @@ pub fn correct_mag(
     };
     let (mag, report) = maght::bias_refine::resolve_with_map(
         spec,
-        map,
-        params,
+        localizer,
         odometry,
         mag,
         body_from_mag,

@@ -107,11 +107,13 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     let t_read = t_input.elapsed().as_secs_f64();
     let (odometry, odometry_path, mag_path) = (input.odometry, input.odometry_path, input.mag_path);
     let body_from_mag = input.body_from_mag;
+    // Built before the offset correction: `auto`'s map step localizes on it,
+    // and the field models it fits there serve the run's own windows.
+    let localizer = Localizer::new(&map, &params)?;
     let t_bias = Instant::now();
     let (mag, _) = correct_mag(
         &args.mag_bias,
-        &map,
-        &params,
+        &localizer,
         &odometry,
         &input.mag,
         &body_from_mag,
@@ -139,7 +141,6 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     if args.method == Method::Pf {
         return run_pf(&args, ui, &map, &odometry, &recording, &params, start);
     }
-    let localizer = Localizer::new(&map, &params)?;
     // `gpu` fails here (exit code 1) when there is no usable adapter; `auto`
     // falls back to the CPU and says why.
     let backend = super::common::open_backend(args.backend, &localizer, ui)?;
