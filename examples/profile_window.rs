@@ -1,10 +1,13 @@
-//! Per-stage CPU time of MagHT on one thread, on the bench fixture room or
-//! the simulated corridor: `cargo run --release --example profile_window -- [room|corridor]`.
+//! Per-stage CPU time of MagHT on one thread, on the bench fixture room, the
+//! simulated corridor, or a `maght bench` room of about NODES map nodes
+//! (its first 20 windows):
+//! `cargo run --release --example profile_window -- [room|corridor|bench NODES]`.
 use maght::recording::Recording;
 use maght::sim::room::random_transform;
 use maght::sim::scene::SceneKind;
 use maght::sim::{SimOptions, simulate};
 use maght::testkit::room;
+use maght::localizer::PreparedWindow;
 use maght::{Localizer, Params};
 use nalgebra::UnitQuaternion;
 use std::path::Path;
@@ -12,6 +15,15 @@ use std::path::Path;
 fn main() {
     let which = std::env::args().nth(1).unwrap_or_else(|| "corridor".into());
     let params = Params::default();
+    if which == "bench" {
+        let nodes: usize = std::env::args()
+            .nth(2)
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(1_000_000);
+        let scene = maght::bench::scene(nodes, 1, &params, 20).unwrap();
+        report("bench", scene.map.len(), &scene.localizer, &scene.windows);
+        return;
+    }
     let (map, odo, mag) = if which == "room" {
         let s = room(1, 32.0, 120.0, random_transform(3, 50.0));
         (s.map, s.odometry, s.mag)
@@ -37,6 +49,12 @@ fn main() {
         .iter()
         .map(|w| localizer.prepare(w))
         .collect();
+    report(&which, map.len(), &localizer, &windows);
+}
+
+/// Localizes `windows` `REPS` times (default 3) on one thread and prints
+/// each stage's time per window.
+fn report(which: &str, nodes: usize, localizer: &Localizer, windows: &[PreparedWindow]) {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
@@ -46,11 +64,11 @@ fn main() {
         .unwrap_or(3);
     for _ in 0..reps {
         let t = std::time::Instant::now();
-        let (res, st) = pool.install(|| localizer.candidate_batch_timed(&windows));
+        let (res, st) = pool.install(|| localizer.candidate_batch_timed(windows));
         let n = windows.len() as f64;
         println!(
             "{which}: {} nodes, {} windows, {} with a cluster, {:.0} votes/window; ms/window: total {:.3} = match {:.3} + vote {:.3} + cluster {:.3} + estimate {:.3}",
-            map.len(),
+            nodes,
             windows.len(),
             res.iter().filter(|r| r.cluster.is_some()).count(),
             st.votes as f64 / n,
