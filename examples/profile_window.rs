@@ -2,12 +2,12 @@
 //! simulated corridor, or a `maght bench` room of about NODES map nodes
 //! (its first 20 windows):
 //! `cargo run --release --example profile_window -- [room|corridor|bench NODES]`.
+use maght::localizer::PreparedWindow;
 use maght::recording::Recording;
 use maght::sim::room::random_transform;
 use maght::sim::scene::SceneKind;
 use maght::sim::{SimOptions, simulate};
 use maght::testkit::room;
-use maght::localizer::PreparedWindow;
 use maght::{Localizer, Params};
 use nalgebra::UnitQuaternion;
 use std::path::Path;
