@@ -445,7 +445,9 @@ fn recording_key(config: &BatchConfig, entry: &ManifestEntry) -> Result<String> 
 }
 
 /// Runs a batch on `backend`. Returns the summary rows (also written to
-/// `summary.csv` and `summary.json`).
+/// `summary.csv` and `summary.json`). `map` must be the one `backend`
+/// localizes in (read from `map_path`): the evaluation scores against it,
+/// and `auto`'s map step runs on the backend's own localizer.
 ///
 /// With `resume`, a recording is skipped only when its results file exists
 /// and its key ([`recording_key`]) is the one recorded when that file was

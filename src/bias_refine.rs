@@ -100,7 +100,7 @@ pub enum MapRefinement {
 /// body frame (`body_from_mag` times the magnetometer-frame offset).
 /// `poses` holds the odometry interpolated at each sample's time (`None`
 /// outside its span), computed once for every round: the windows overlap,
-/// so each sample lies in `length / stride` of them.
+/// so each sample lies in up to `length / stride` of them.
 fn window_offsets(
     interp: &FieldInterpolator,
     results: &[WindowResult],

@@ -713,6 +713,7 @@ struct Placed {
 
 /// `d = a − b` for two 3 × k matrices, into the column-major slice `d`.
 fn difference_into(d: &mut [f64], a: &Matrix3xX<f64>, b: &Matrix3xX<f64>) {
+    debug_assert!(a.len() == d.len() && b.len() == d.len());
     for ((d, &a), &b) in d.iter_mut().zip(a.as_slice()).zip(b.as_slice()) {
         *d = a - b;
     }
@@ -722,7 +723,7 @@ fn difference_into(d: &mut [f64], a: &Matrix3xX<f64>, b: &Matrix3xX<f64>) {
 ///
 /// The fit's per-sample loops run this instead of nalgebra's
 /// `d.transpose() * &d * f`, which allocates three matrices per sample
-/// (most of the map-free estimate's time went to `malloc` and `free`). The
+/// (`malloc` and `free` were 45 % of the map-free estimate's instructions). The
 /// operations and their order are nalgebra's (its product of matrices
 /// this small is one axpy per row of `d`: `((d₀ᵢd₀ⱼ + d₁ᵢd₁ⱼ) + d₂ᵢd₂ⱼ)`,
 /// then the scaling, then the sum), so results are the same to the bit.
@@ -984,9 +985,10 @@ impl Block {
 /// each column of `L` is read once per group instead of once per column
 /// (the loop was bound by those reads). A column started at the group's
 /// first row has only zeros above its own `j`, and substituting zeros
-/// leaves every value as it was (`x − l·0 = x`, `0/l = 0`), so each
-/// column's operations and results are those of substituting it alone
-/// (tested against that, bit for bit).
+/// leaves every value as it was (`x − l·0 = x`, `0/l = 0`: `L` is a
+/// Cholesky factor, finite with a positive diagonal), so each column's
+/// operations and results are those of substituting it alone (tested
+/// against that, bit for bit).
 fn inverse_diagonal(l: &DMatrix<f64>) -> DVector<f64> {
     let n = l.nrows();
     // Row-major n × LANES: row i holds the group's columns' entries i.
@@ -1022,8 +1024,9 @@ fn inverse_diagonal(l: &DMatrix<f64>) -> DVector<f64> {
     diag
 }
 
-/// Columns of `L⁻¹` that [`inverse_diagonal`] substitutes together (one
-/// AVX-512 register of f64).
+/// Columns of `L⁻¹` that [`inverse_diagonal`] substitutes together: enough
+/// that a row's lanes amortise each read of `L` eightfold, few enough that
+/// the group's rows (8 doubles each, a 500-bin block's in 32 KB) stay in L1.
 const LANES: usize = 8;
 
 /// A fit in one parameterisation: the parameters, their covariance and what
@@ -1505,6 +1508,59 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal};
 
+    #[test]
+    fn the_slice_loops_are_nalgebras_expressions_bit_for_bit() {
+        // What the fit's per-sample loops replaced, on random 3 × k
+        // matrices with zeros and both signs (k = 8: soft iron).
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let u = rand_distr::Uniform::new(-3.0, 3.0).unwrap();
+        let bits = |m: &DMatrix<f64>| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for k in [1, 2, 3, 8] {
+            for case in 0..50 {
+                let mut draw = |_, _| {
+                    let v: f64 = u.sample(&mut rng);
+                    if case % 7 == 0 && v < -2.0 { 0.0 } else { v }
+                };
+                let (a, b) = (
+                    Matrix3xX::from_fn(k, &mut draw),
+                    Matrix3xX::from_fn(k, &mut draw),
+                );
+                let z = Vector3::from_fn(&mut draw);
+                let beta = DVector::from_fn(k, |i, _| draw(i, 0));
+                let f = draw(0, 0).abs() + 0.1;
+                let start = DMatrix::from_fn(k, k, &mut draw);
+                let r0 = DVector::from_fn(k, |i, _| draw(i, 0));
+                let mut d = vec![0.0; 3 * k];
+                difference_into(&mut d, &a, &b);
+                let dx = &a - &b;
+                let (mut acc, mut r) = (start.clone(), r0.clone());
+                add_gram(&mut acc, &d, f);
+                add_projection(&mut r, &d, &z, f);
+                assert_eq!(
+                    bits(&acc),
+                    bits(&(&start + dx.transpose() * &dx * f)),
+                    "k {k}"
+                );
+                let want = &r0 + dx.transpose() * z * f;
+                assert_eq!(
+                    r.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                    want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                    "k {k}"
+                );
+                let y = times(&d, &beta);
+                let want = &dx * &beta;
+                assert_eq!(
+                    y.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                    want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                    "k {k}"
+                );
+                let mut g = start.clone();
+                add_gram(&mut g, &d, 1.0);
+                assert_eq!(bits(&g), bits(&(&start + dx.transpose() * &dx)), "k {k}");
+            }
+        }
+    }
+
     /// [`inverse_diagonal`] one column at a time (its earlier form).
     fn inverse_diagonal_by_columns(l: &DMatrix<f64>) -> DVector<f64> {
         let n = l.nrows();
@@ -1546,7 +1602,12 @@ mod tests {
                 let chol = k.clone().cholesky().unwrap();
                 let fast = inverse_diagonal(chol.l_dirty());
                 // Bit for bit what substituting one column at a time gives.
-                assert_eq!(fast, inverse_diagonal_by_columns(chol.l_dirty()), "n {n}");
+                let bits = |v: &DVector<f64>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&fast),
+                    bits(&inverse_diagonal_by_columns(chol.l_dirty())),
+                    "n {n}"
+                );
                 let full = chol.inverse().diagonal();
                 for j in 0..n {
                     assert!(

@@ -356,10 +356,11 @@ pub fn parse_mag_bias(text: &str) -> Result<maght::mag_bias::MagBias, String> {
 pub const DEFAULT_MAG_BIAS: &str = "auto";
 
 /// Applies `spec` to one recording's magnetometer samples and says what was
-/// done on stderr; `auto`'s map step runs on `localizer`.
+/// done on stderr; `auto`'s map step runs on `localizer`, which only `auto`
+/// needs (without one, `auto` stops at the map-free estimate).
 pub fn correct_mag(
     spec: &maght::mag_bias::MagBias,
-    localizer: &maght::Localizer,
+    localizer: Option<&maght::Localizer>,
     odometry: &maght::trajectory::Trajectory,
     mag: &[maght::recording::MagSample],
     body_from_mag: &UnitQuaternion<f64>,
@@ -373,16 +374,19 @@ pub fn correct_mag(
         soft_iron: true,
         ..Default::default()
     };
-    let (mag, report) = maght::bias_refine::resolve_with_map(
-        spec,
-        localizer,
-        odometry,
-        mag,
-        body_from_mag,
-        mag_path,
-        &options,
-    )
-    .map_err(|e| match e {
+    let resolved = match localizer {
+        Some(localizer) => maght::bias_refine::resolve_with_map(
+            spec,
+            localizer,
+            odometry,
+            mag,
+            body_from_mag,
+            mag_path,
+            &options,
+        ),
+        None => maght::mag_bias::resolve(spec, odometry, mag, body_from_mag, &options),
+    };
+    let (mag, report) = resolved.map_err(|e| match e {
         maght::Error::Param { field, reason } if field == "mag" => {
             maght::Error::input(mag_path, reason)
         }

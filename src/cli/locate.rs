@@ -108,12 +108,15 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     let (odometry, odometry_path, mag_path) = (input.odometry, input.odometry_path, input.mag_path);
     let body_from_mag = input.body_from_mag;
     // Built before the offset correction: `auto`'s map step localizes on it,
-    // and the field models it fits there serve the run's own windows.
-    let localizer = Localizer::new(&map, &params)?;
+    // and the field models it fits there serve the run's own windows. The
+    // particle filter needs it for that step only.
+    let localizer = (args.method == Method::Maght || args.mag_bias == MagBias::Auto)
+        .then(|| Localizer::new(&map, &params))
+        .transpose()?;
     let t_bias = Instant::now();
     let (mag, _) = correct_mag(
         &args.mag_bias,
-        &localizer,
+        localizer.as_ref(),
         &odometry,
         &input.mag,
         &body_from_mag,
@@ -141,6 +144,11 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
     if args.method == Method::Pf {
         return run_pf(&args, ui, &map, &odometry, &recording, &params, start);
     }
+    let localizer = match localizer {
+        Some(l) => l,
+        // Not reached (MagHT builds it above); keeps this function total.
+        None => Localizer::new(&map, &params)?,
+    };
     // `gpu` fails here (exit code 1) when there is no usable adapter; `auto`
     // falls back to the CPU and says why.
     let backend = super::common::open_backend(args.backend, &localizer, ui)?;
