@@ -52,11 +52,15 @@ fn main() {
     report(&which, map.len(), &localizer, &windows);
 }
 
-/// Localizes `windows` `REPS` times (default 3) on one thread and prints
-/// each stage's time per window.
+/// Localizes `windows` `REPS` times (default 3) on `THREADS` threads
+/// (default 1) and prints each stage's time per window (summed over the
+/// threads) and the wall time per window.
 fn report(which: &str, nodes: usize, localizer: &Localizer, windows: &[PreparedWindow]) {
+    let threads: usize = std::env::var("THREADS")
+        .map(|v| v.parse().unwrap())
+        .unwrap_or(1);
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
+        .num_threads(threads)
         .build()
         .unwrap();
     let reps: usize = std::env::var("REPS")
@@ -67,7 +71,7 @@ fn report(which: &str, nodes: usize, localizer: &Localizer, windows: &[PreparedW
         let (res, st) = pool.install(|| localizer.candidate_batch_timed(windows));
         let n = windows.len() as f64;
         println!(
-            "{which}: {} nodes, {} windows, {} with a cluster, {:.0} votes/window; ms/window: total {:.3} = match {:.3} + vote {:.3} + cluster {:.3} + estimate {:.3}",
+            "{which}: {} nodes, {} windows, {} with a cluster, {:.0} votes/window, {threads} thread(s); ms/window: wall {:.3}; CPU match {:.3} + vote {:.3} + cluster {:.3} + estimate {:.3}",
             nodes,
             windows.len(),
             res.iter().filter(|r| r.cluster.is_some()).count(),
