@@ -4,7 +4,9 @@
 # (`examples/gp_pass_check.rs`), localize better? Per simulated building:
 # survey -> `maght map build` (defaults: the likelihood's l) and the same
 # build with twice l (same field variation and noise) -> locate -> eval,
-# beside the true-field map. Prints one markdown table.
+# beside the true-field map and a union of the two maps (the fitted l's
+# nodes, and the 2 l map's where the fitted one has none: does 2 l help
+# through its reach or near the survey?). Prints one markdown table.
 #
 #   scripts/gp/pass_check.sh OUT_DIR [path/to/maght] [scene:seed:lambda ...]
 #
@@ -33,8 +35,28 @@ r = json.load(open(sys.argv[1]))
 print(f"{r['recall']:.3f} / {r['precision']:.3f} ({int(sys.argv[2]) - 1})")
 PY
 }
-echo "| scene, seed (λ) | fitted l (m) | held-out passes: RMSE fitted l / 2 l (µT), segments better / worse, verdict | true field | fitted l (the default) | 2 l |"
-echo "| --- | --- | --- | --- | --- | --- |"
+union() { # fitted-map 2l-map out: the fitted map's nodes, the 2 l map's elsewhere
+  python3 - "$@" <<'PY'
+import sys
+def read(p):
+    head, rows = [], {}
+    for line in open(p):
+        if line.startswith("#") or line.startswith("x,"):
+            head.append(line)
+        else:
+            v = line.split(",")
+            rows[tuple(round(float(c), 3) for c in v[:3])] = line
+    return head, rows
+head, fit = read(sys.argv[1])
+_, two = read(sys.argv[2])
+merged = {**two, **fit}
+with open(sys.argv[3], "w") as f:
+    f.writelines(head)
+    f.writelines(merged[k] for k in sorted(merged))
+PY
+}
+echo "| scene, seed (λ) | fitted l (m) | held-out passes: RMSE fitted l / 2 l (µT), segments better / worse, verdict | true field | fitted l (the default) | 2 l | union |"
+echo "| --- | --- | --- | --- | --- | --- | --- |"
 for case in "${cases[@]}"; do
   IFS=: read -r scene seed lambda <<< "$case"
   d=$out/sim-$scene-$seed
@@ -58,5 +80,6 @@ PY
   "$M" map build --poses "$d/mapping/gt.tum" --mag "$d/mapping/mag.csv" --lambda "$lambda" \
     --l2 "$l2" --sigma2-se "$sse" --sigma2-noise "$noise" \
     --out "$out/$scene-$seed-2l.map.csv" -q 2> /dev/null
-  echo "| $scene $seed ($lambda) | $summary | $(score "$d" "$d/map.csv" "$scene-$seed-true") | $(score "$d" "$out/$scene-$seed-fit.map.csv" "$scene-$seed-fit") | $(score "$d" "$out/$scene-$seed-2l.map.csv" "$scene-$seed-2l") |"
+  union "$out/$scene-$seed-fit.map.csv" "$out/$scene-$seed-2l.map.csv" "$out/$scene-$seed-union.map.csv"
+  echo "| $scene $seed ($lambda) | $summary | $(score "$d" "$d/map.csv" "$scene-$seed-true") | $(score "$d" "$out/$scene-$seed-fit.map.csv" "$scene-$seed-fit") | $(score "$d" "$out/$scene-$seed-2l.map.csv" "$scene-$seed-2l") | $(score "$d" "$out/$scene-$seed-union.map.csv" "$scene-$seed-union") |"
 done
