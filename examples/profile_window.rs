@@ -1,7 +1,7 @@
 //! Per-stage CPU time of MagHT on one thread, on the bench fixture room, the
 //! simulated corridor, or a `maght bench` room of about NODES map nodes
-//! (its first 20 windows):
-//! `cargo run --release --example profile_window -- [room|corridor|bench NODES]`.
+//! (its first WINDOWS windows, default 20):
+//! `cargo run --release --example profile_window -- [room|corridor|bench NODES [WINDOWS]]`.
 use maght::localizer::PreparedWindow;
 use maght::recording::Recording;
 use maght::sim::room::random_transform;
@@ -20,7 +20,11 @@ fn main() {
             .nth(2)
             .and_then(|v| v.parse().ok())
             .unwrap_or(1_000_000);
-        let scene = maght::bench::scene(nodes, 1, &params, 20).unwrap();
+        let windows: usize = std::env::args()
+            .nth(3)
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(20);
+        let scene = maght::bench::scene(nodes, 1, &params, windows).unwrap();
         report("bench", scene.map.len(), &scene.localizer, &scene.windows);
         return;
     }

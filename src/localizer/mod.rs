@@ -184,6 +184,48 @@ struct Scratch {
     dbscan: Dbscan,
 }
 
+/// The [`Scratch`] buffers of one batch, lent to rayon's jobs and given
+/// back when a job ends, so that a job reuses what an earlier one grew
+/// (at 10⁶ nodes a fresh set grows to 438 k votes: tens of MB of page
+/// faults and copies) and the batch can be cut into one job per window,
+/// which keeps every core busy to the end; the buffers are freed with the
+/// batch.
+#[derive(Default)]
+struct ScratchPool(std::sync::Mutex<Vec<Scratch>>);
+
+/// A [`Scratch`] lent by a [`ScratchPool`], given back on drop.
+struct Lent<'a> {
+    scratch: Option<Scratch>,
+    pool: &'a ScratchPool,
+}
+
+impl ScratchPool {
+    fn lend(&self) -> Lent<'_> {
+        // A poisoned pool (a panic in another job) lends fresh buffers.
+        let scratch = self.0.lock().ok().and_then(|mut v| v.pop());
+        Lent {
+            scratch: Some(scratch.unwrap_or_default()),
+            pool: self,
+        }
+    }
+}
+
+impl Lent<'_> {
+    fn get(&mut self) -> &mut Scratch {
+        self.scratch.get_or_insert_with(Scratch::default)
+    }
+}
+
+impl Drop for Lent<'_> {
+    /// Also after a panic in a window: each window resets the buffers it
+    /// uses, and the batch ends with the panic anyway.
+    fn drop(&mut self) {
+        if let (Some(s), Ok(mut v)) = (self.scratch.take(), self.pool.0.lock()) {
+            v.push(s);
+        }
+    }
+}
+
 impl Localizer {
     /// Prepares `map` for localization. Nodes whose field is vertical have no
     /// heading and cannot vote; they are left out.
@@ -396,13 +438,18 @@ impl Localizer {
         &self,
         windows: &[PreparedWindow],
     ) -> (Vec<Candidate>, CpuStageTimes) {
+        let pool = ScratchPool::default();
         let parts: Vec<(Candidate, CpuStageTimes)> = windows
             .par_iter()
-            .map_init(Scratch::default, |scratch, w| {
-                let mut t = CpuStageTimes::default();
-                let r = self.candidate_timed(w, scratch, &mut t);
-                (r, t)
-            })
+            .with_max_len(1)
+            .map_init(
+                || pool.lend(),
+                |scratch, w| {
+                    let mut t = CpuStageTimes::default();
+                    let r = self.candidate_timed(w, scratch.get(), &mut t);
+                    (r, t)
+                },
+            )
             .collect();
         let mut total = CpuStageTimes::default();
         let candidates = parts
@@ -418,11 +465,14 @@ impl Localizer {
     /// The candidates of many prepared windows on all cores (rayon); the
     /// output is in window order and independent of the number of threads.
     pub fn candidate_batch(&self, windows: &[PreparedWindow]) -> Vec<Candidate> {
+        let pool = ScratchPool::default();
         windows
             .par_iter()
-            .map_init(Scratch::default, |scratch, w| {
-                self.candidate_with(w, scratch)
-            })
+            .with_max_len(1)
+            .map_init(
+                || pool.lend(),
+                |scratch, w| self.candidate_with(w, scratch.get()),
+            )
             .collect()
     }
 
