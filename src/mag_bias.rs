@@ -1508,13 +1508,18 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal};
 
+    /// The bit patterns of `v`: equal only if every value is the same to
+    /// the bit (`==` takes −0 for +0).
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
     #[test]
     fn the_slice_loops_are_nalgebras_expressions_bit_for_bit() {
         // What the fit's per-sample loops replaced, on random 3 × k
         // matrices with zeros and both signs (k = 8: soft iron).
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let u = rand_distr::Uniform::new(-3.0, 3.0).unwrap();
-        let bits = |m: &DMatrix<f64>| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for k in [1, 2, 3, 8] {
             for case in 0..50 {
                 let mut draw = |_, _| {
@@ -1536,27 +1541,20 @@ mod tests {
                 let (mut acc, mut r) = (start.clone(), r0.clone());
                 add_gram(&mut acc, &d, f);
                 add_projection(&mut r, &d, &z, f);
-                assert_eq!(
-                    bits(&acc),
-                    bits(&(&start + dx.transpose() * &dx * f)),
-                    "k {k}"
-                );
+                let want = &start + dx.transpose() * &dx * f;
+                assert_eq!(bits(acc.as_slice()), bits(want.as_slice()), "k {k}");
                 let want = &r0 + dx.transpose() * z * f;
-                assert_eq!(
-                    r.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-                    want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-                    "k {k}"
-                );
-                let y = times(&d, &beta);
+                assert_eq!(bits(r.as_slice()), bits(want.as_slice()), "k {k}");
                 let want = &dx * &beta;
                 assert_eq!(
-                    y.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-                    want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                    bits(times(&d, &beta).as_slice()),
+                    bits(want.as_slice()),
                     "k {k}"
                 );
                 let mut g = start.clone();
                 add_gram(&mut g, &d, 1.0);
-                assert_eq!(bits(&g), bits(&(&start + dx.transpose() * &dx)), "k {k}");
+                let want = &start + dx.transpose() * &dx;
+                assert_eq!(bits(g.as_slice()), bits(want.as_slice()), "k {k}");
             }
         }
     }
@@ -1602,12 +1600,8 @@ mod tests {
                 let chol = k.clone().cholesky().unwrap();
                 let fast = inverse_diagonal(chol.l_dirty());
                 // Bit for bit what substituting one column at a time gives.
-                let bits = |v: &DVector<f64>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(
-                    bits(&fast),
-                    bits(&inverse_diagonal_by_columns(chol.l_dirty())),
-                    "n {n}"
-                );
+                let by_columns = inverse_diagonal_by_columns(chol.l_dirty());
+                assert_eq!(bits(fast.as_slice()), bits(by_columns.as_slice()), "n {n}");
                 let full = chol.inverse().diagonal();
                 for j in 0..n {
                     assert!(

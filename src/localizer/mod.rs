@@ -195,7 +195,7 @@ struct ScratchPool(std::sync::Mutex<Vec<Scratch>>);
 
 /// A [`Scratch`] lent by a [`ScratchPool`], given back on drop.
 struct Lent<'a> {
-    scratch: Option<Scratch>,
+    scratch: Scratch,
     pool: &'a ScratchPool,
 }
 
@@ -204,15 +204,9 @@ impl ScratchPool {
         // A poisoned pool (a panic in another job) lends fresh buffers.
         let scratch = self.0.lock().ok().and_then(|mut v| v.pop());
         Lent {
-            scratch: Some(scratch.unwrap_or_default()),
+            scratch: scratch.unwrap_or_default(),
             pool: self,
         }
-    }
-}
-
-impl Lent<'_> {
-    fn get(&mut self) -> &mut Scratch {
-        self.scratch.get_or_insert_with(Scratch::default)
     }
 }
 
@@ -220,8 +214,8 @@ impl Drop for Lent<'_> {
     /// Also after a panic in a window: each window resets the buffers it
     /// uses, and the batch ends with the panic anyway.
     fn drop(&mut self) {
-        if let (Some(s), Ok(mut v)) = (self.scratch.take(), self.pool.0.lock()) {
-            v.push(s);
+        if let Ok(mut v) = self.pool.0.lock() {
+            v.push(std::mem::take(&mut self.scratch));
         }
     }
 }
@@ -446,7 +440,7 @@ impl Localizer {
                 || pool.lend(),
                 |scratch, w| {
                     let mut t = CpuStageTimes::default();
-                    let r = self.candidate_timed(w, scratch.get(), &mut t);
+                    let r = self.candidate_timed(w, &mut scratch.scratch, &mut t);
                     (r, t)
                 },
             )
@@ -471,7 +465,7 @@ impl Localizer {
             .with_max_len(1)
             .map_init(
                 || pool.lend(),
-                |scratch, w| self.candidate_with(w, scratch.get()),
+                |lent, w| self.candidate_with(w, &mut lent.scratch),
             )
             .collect()
     }
