@@ -1,6 +1,6 @@
 //! The CPU reference path on the paper's scale: one 12 m window against a
 //! map of about 11 000 nodes (paper: 4.6 ms on one i7-11800H core), and the
-//! feature k-d tree build (paper: 1.7 ms).
+//! feature index build (the paper reports 1.7 ms for its k-d tree).
 //!
 //! `cargo bench --bench localize`
 
@@ -41,7 +41,7 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("cpu");
     group.sample_size(20);
     group.bench_function(
-        BenchmarkId::new("tree_build", localizer.nodes().len()),
+        BenchmarkId::new("feature_index_build", localizer.nodes().len()),
         |b| b.iter(|| FeatureIndex::build(black_box(localizer.nodes()))),
     );
     group.throughput(Throughput::Elements(windows.len() as u64));

@@ -135,6 +135,7 @@
 //! cell boundaries, `min_pts` 1 and 2, the yaw cut, NaN and degenerate ε.
 
 use crate::layout::Vote;
+use crate::prefetch::prefetch;
 use crate::vote::embed;
 
 /// Label of a point that belongs to no cluster.
@@ -226,7 +227,6 @@ pub fn dbscan_points(points: &[[f32; 5]], eps: f64, min_pts: usize) -> Clusterin
 /// [`dbscan_points`] are the same computation with fresh buffers.
 #[derive(Debug, Default)]
 pub struct Dbscan {
-    embedded: Vec<[f32; 5]>,
     grid: Grid,
     count: Vec<u32>,
     pairs: Vec<(u32, u32)>,
@@ -240,16 +240,19 @@ pub struct Dbscan {
 impl Dbscan {
     /// DBSCAN on votes, embedded into R⁵ with the parameters' yaw scale.
     pub fn votes(&mut self, votes: &[Vote], params: &DbscanParams) -> &Clustering {
-        let mut embedded = std::mem::take(&mut self.embedded);
-        embedded.clear();
-        embedded.extend(votes.iter().map(|v| embed(v, params.yaw_scale as f32)));
-        self.points(&embedded, params.eps, params.min_pts);
-        self.embedded = embedded;
-        &self.out
+        let source = Embedding {
+            votes,
+            yaw_scale: params.yaw_scale as f32,
+        };
+        self.run(source, params.eps, params.min_pts)
     }
 
     /// DBSCAN on points of R⁵.
     pub fn points(&mut self, points: &[[f32; 5]], eps: f64, min_pts: usize) -> &Clustering {
+        self.run(points, eps, min_pts)
+    }
+
+    fn run(&mut self, points: impl Points, eps: f64, min_pts: usize) -> &Clustering {
         let mp = u32::try_from(min_pts).unwrap_or(u32::MAX);
         self.grid.fill(points, eps, mp);
         let grid = &self.grid;
@@ -356,6 +359,62 @@ fn union(parent: &mut [u32], a: u32, b: u32) {
     }
 }
 
+/// The points DBSCAN clusters, read by index: points of R⁵, or votes
+/// embedded as they are read ([`embed`]; at 10⁶ map nodes a window's
+/// embedded votes would be another 9 MB to write and read back).
+trait Points: Copy {
+    /// Number of points.
+    fn len(self) -> usize;
+    /// Point `i`.
+    fn at(self, i: usize) -> [f32; 5];
+    /// Asks for point `i` to be brought into the cache.
+    fn prefetch(self, i: usize);
+}
+
+impl Points for &[[f32; 5]] {
+    #[inline]
+    fn len(self) -> usize {
+        <[[f32; 5]]>::len(self)
+    }
+
+    #[inline]
+    fn at(self, i: usize) -> [f32; 5] {
+        self[i]
+    }
+
+    #[inline]
+    fn prefetch(self, i: usize) {
+        prefetch(&self[i]);
+    }
+}
+
+/// Votes seen as their images in R⁵.
+#[derive(Clone, Copy)]
+struct Embedding<'a> {
+    votes: &'a [Vote],
+    yaw_scale: f32,
+}
+
+impl Points for Embedding<'_> {
+    #[inline]
+    fn len(self) -> usize {
+        self.votes.len()
+    }
+
+    #[inline]
+    fn at(self, i: usize) -> [f32; 5] {
+        embed(&self.votes[i], self.yaw_scale)
+    }
+
+    #[inline]
+    fn prefetch(self, i: usize) {
+        prefetch(&self.votes[i]);
+    }
+}
+
+/// How many items ahead [`Grid::fill`]'s scattered reads are asked for.
+const AHEAD: usize = 32;
+
 /// Points tested at once by [`near_lanes`].
 const LANES: usize = 4;
 
@@ -428,8 +487,6 @@ struct Grid {
     ny: usize,
     /// `start[c]..start[c + 1]` are the positions of cell `c = iy·nx + ix`.
     start: Vec<u32>,
-    /// x cell of each position.
-    ix: Vec<u32>,
     /// Original index of each position.
     order: Vec<u32>,
     /// Coordinates in position order, one array per dimension, each
@@ -441,9 +498,11 @@ struct Grid {
     /// Union-find node of each original index: its position, or
     /// `len() + u` for a point of dense cell u.
     node_of: Vec<u32>,
+    /// Cell (`iy·nx + ix`) of each position.
+    cell_at: Vec<u32>,
     /// Working memory of [`Grid::fill`]: each point's cell, the original
     /// indices of the dense cells' points, and [`find_dense`]'s buffers.
-    cell_xy: Vec<[u32; 2]>,
+    cell_of: Vec<u32>,
     dense_idx: Vec<u32>,
     keys: Vec<(u64, u32)>,
     ids: Vec<u32>,
@@ -462,16 +521,15 @@ impl Grid {
     // Not inlined, so that profiles show the build and the pair search
     // apart.
     #[inline(never)]
-    fn fill(&mut self, points: &[[f32; 5]], eps: f64, min_pts: u32) {
+    fn fill(&mut self, points: impl Points, eps: f64, min_pts: u32) {
         let n = points.len();
         let e2 = eps2(eps);
         // The cell argument needs a normal ε² and finite points.
-        let finite = points
-            .as_flattened()
-            .iter()
-            .fold(true, |ok, v| ok & v.is_finite());
+        let mut finite = true;
         let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
-        for p in points {
+        for i in 0..n {
+            let p = points.at(i);
+            finite &= p.iter().fold(true, |ok, v| ok & v.is_finite());
             for d in 0..2 {
                 if p[d] < lo[d] {
                     lo[d] = p[d];
@@ -492,7 +550,8 @@ impl Grid {
         // else wider along x up to ε, then both sides doubled.
         let cells_for =
             |h: [f64; 2]| ((hi[0] - lo[0]) / h[0] + 1.0) * ((hi[1] - lo[1]) / h[1] + 1.0);
-        let budget = 4.0 * n as f64 + 4096.0;
+        // (Also below 2³¹ cells, so that a cell number fits a u32.)
+        let budget = (4.0 * n as f64 + 4096.0).min(2f64.powi(31));
         let mut h = [0.25 * eps, eps];
         while regular && cells_for(h) > budget {
             if h[0] < h[1] {
@@ -513,33 +572,46 @@ impl Grid {
         (self.eps2, self.regular, self.reach, self.nx, self.ny) = (e2, regular, reach, nx, ny);
         // Non-negative (lo is the minimum) and below the count but for
         // rounding, hence the clamp.
-        let ixy = &mut self.cell_xy;
-        ixy.clear();
-        ixy.extend(points.iter().map(|p| {
+        let cell_of = &mut self.cell_of;
+        cell_of.clear();
+        cell_of.extend((0..n).map(|i| {
+            let p = points.at(i);
             let ix = (((p[0] as f64 - lo[0]) * inv[0]) as i64).min(nx as i64 - 1);
             let iy = (((p[1] as f64 - lo[1]) * inv[1]) as i64).min(ny as i64 - 1);
-            [ix as u32, iy as u32]
+            (iy as usize * nx + ix as usize) as u32
         }));
-        let cell = |b: &[u32; 2]| b[1] as usize * nx + b[0] as usize;
         let cells = nx * ny;
         let start = &mut self.start;
         start.clear();
         start.resize(cells + 1, 0);
-        for b in ixy.iter() {
-            start[cell(b) + 1] += 1;
+        // The votes of a window's samples each sweep the whole map, so the
+        // cells of consecutive votes are scattered: ask for them ahead.
+        for (i, &c) in cell_of.iter().enumerate() {
+            if let Some(&ahead) = cell_of.get(i + AHEAD) {
+                prefetch(&start[ahead as usize]);
+            }
+            start[c as usize + 1] += 1;
         }
         for c in 0..cells {
             start[c + 1] += start[c];
         }
         // Counting sort: stable, so points keep index order within a cell.
         // `start[c]` serves as the fill cursor of cell c and ends up at the
-        // start of cell c + 1; shifting it back restores the starts.
-        let order = &mut self.order;
+        // start of cell c + 1; shifting it back restores the starts. Each
+        // position's cell is written beside its index, so that nothing
+        // below reads the cells back in the points' (scattered) order.
+        let (order, cell_at) = (&mut self.order, &mut self.cell_at);
         order.clear();
         order.resize(n, 0);
-        for (i, b) in ixy.iter().enumerate() {
-            let slot = &mut start[cell(b)];
+        cell_at.clear();
+        cell_at.resize(n, 0);
+        for (i, &c) in cell_of.iter().enumerate() {
+            if let Some(&ahead) = cell_of.get(i + AHEAD) {
+                prefetch(&start[ahead as usize]);
+            }
+            let slot = &mut start[c as usize];
             order[*slot as usize] = i as u32;
+            cell_at[*slot as usize] = c;
             *slot += 1;
         }
         start.copy_within(0..cells, 1);
@@ -556,7 +628,7 @@ impl Grid {
             let inv_side = 1.0 / (eps / 5f64.sqrt() * (1.0 - 1.0 / 1024.0));
             let mut a = 0;
             while a < n {
-                let c = cell(&ixy[order[a] as usize]);
+                let c = cell_at[a] as usize;
                 let b = start[c + 1] as usize;
                 if (b - a) as u64 >= min_pts as u64 {
                     find_dense(
@@ -569,7 +641,7 @@ impl Grid {
                         |members, lo, hi| {
                             let first = dense_pts.len() as u32;
                             for &i in members {
-                                dense_pts.push(points[i as usize]);
+                                dense_pts.push(points.at(i as usize));
                                 dense_idx.push(i);
                             }
                             dense.push(DenseCell {
@@ -603,7 +675,15 @@ impl Grid {
                     .count() as u32;
             }
             start[cells] -= removed;
-            order.retain(|&i| node_of[i as usize] == 0);
+            let mut kept = 0;
+            for k in 0..n {
+                if node_of[order[k] as usize] == 0 {
+                    (order[kept], cell_at[kept]) = (order[k], cell_at[k]);
+                    kept += 1;
+                }
+            }
+            order.truncate(kept);
+            cell_at.truncate(kept);
         }
         let ns = order.len();
         for (k, &i) in order.iter().enumerate() {
@@ -614,8 +694,6 @@ impl Grid {
                 node_of[i as usize] = (ns + u) as u32;
             }
         }
-        self.ix.clear();
-        self.ix.extend(order.iter().map(|&i| ixy[i as usize][0]));
         gather_cols(points, order, &mut self.cols);
     }
 
@@ -674,7 +752,7 @@ impl Grid {
             let mut cur = usize::MAX;
             let mut nr = 0;
             for k in row_a..row_b {
-                let ix = self.ix[k] as usize;
+                let ix = self.cell_at[k] as usize - iy * self.nx;
                 if ix != cur {
                     // The rows of a new cell: its own from the next
                     // position on, then those above.
@@ -831,7 +909,7 @@ impl Grid {
 /// ε/√5 (less a margin) in (y, z, c, s) and pass the clique test; `lo`,
 /// `hi` are the corners of their bounding box.
 fn find_dense(
-    points: &[[f32; 5]],
+    points: impl Points,
     members: &[u32],
     inv_side: f64,
     min_pts: u32,
@@ -841,7 +919,7 @@ fn find_dense(
 ) {
     scratch.clear();
     scratch.extend(members.iter().map(|&i| {
-        let p = &points[i as usize];
+        let p = points.at(i as usize);
         let key = (1..5).fold(0u64, |key, d| {
             let f = (p[d] as f64 * inv_side).floor() as i64;
             key | ((f as u64 & 0xffff) << (16 * (d - 1)))
@@ -858,9 +936,9 @@ fn find_dense(
         if (e - r) as u64 >= min_pts as u64 {
             ids.clear();
             ids.extend(scratch[r..e].iter().map(|&(_, i)| i));
-            let (mut lo, mut hi) = (points[ids[0] as usize], points[ids[0] as usize]);
+            let (mut lo, mut hi) = (points.at(ids[0] as usize), points.at(ids[0] as usize));
             for &i in ids.iter() {
-                let p = &points[i as usize];
+                let p = points.at(i as usize);
                 for d in 0..5 {
                     lo[d] = lo[d].min(p[d]);
                     hi[d] = hi[d].max(p[d]);
@@ -877,7 +955,7 @@ fn find_dense(
 
 /// Writes into `cols` the coordinates of `points` in `order`, one array
 /// per dimension, with [`LANES`] zeros of padding.
-fn gather_cols(points: &[[f32; 5]], order: &[u32], cols: &mut [Vec<f32>; 5]) {
+fn gather_cols(points: impl Points, order: &[u32], cols: &mut [Vec<f32>; 5]) {
     for col in cols.iter_mut() {
         col.clear();
         col.resize(order.len() + LANES, 0.0);
@@ -889,8 +967,11 @@ fn gather_cols(points: &[[f32; 5]], order: &[u32], cols: &mut [Vec<f32>; 5]) {
         .zip(z.iter_mut())
         .zip(c.iter_mut())
         .zip(s.iter_mut());
-    for (&i, ((((x, y), z), c), s)) in order.iter().zip(rows) {
-        let p = &points[i as usize];
+    for (k, (&i, ((((x, y), z), c), s))) in order.iter().zip(rows).enumerate() {
+        if let Some(&ahead) = order.get(k + AHEAD) {
+            points.prefetch(ahead as usize);
+        }
+        let p = points.at(i as usize);
         (*x, *y, *z, *c, *s) = (p[0], p[1], p[2], p[3], p[4]);
     }
 }

@@ -4,10 +4,9 @@
 //! Both frames are gravity frames, so the horizontal norm `|m_xy|` and the
 //! vertical component `m_z` of a field vector do not depend on the unknown
 //! yaw: they can be compared between the input and the map directly. Map
-//! features are indexed in a k-d tree (kiddo) for range search.
+//! features are sorted into columns for range search ([`FeatureIndex`]).
 
 use crate::layout::{MapNode, Sample};
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Vector3;
 
 /// The yaw-invariant feature `(|m_xy|, m_z)` of a field vector.
@@ -42,30 +41,131 @@ pub fn adaptive_radius(m: &[Vector3<f64>], alpha: f64, delta_max: f64) -> Vec<f6
 
 /// The exact match predicate `|f_i − f_j| ≤ δ_i`, in f32.
 ///
-/// This expression is the definition of a match: the k-d tree search, the
+/// This expression is the definition of a match: the feature index, the
 /// GPU range-match shader (`shaders/range_match.wgsl`) and its CPU mirror all
 /// end with it, so all of them produce the same match set.
 #[inline]
 pub fn is_match(sample: &Sample, node: &MapNode) -> bool {
-    let dx = sample.fxy - node.fxy;
-    let dy = sample.fz - node.fz;
+    within(sample, node.fxy, node.fz)
+}
+
+/// [`is_match`] on a node's two features.
+#[inline]
+fn within(sample: &Sample, fxy: f32, fz: f32) -> bool {
+    let dx = sample.fxy - fxy;
+    let dy = sample.fz - fz;
     dx * dx + dy * dy <= sample.delta * sample.delta
 }
 
-/// A k-d tree over the map's features, for range search.
+/// The map's features sorted for range search: columns of `|m_xy|`, each
+/// sorted by `m_z`.
+///
+/// A k-d tree finds a sample's matches in its own order, leaf by leaf, and
+/// each candidate must then be read back from the node list to be tested:
+/// at 10⁶ nodes (about 19 000 matches per sample) those reads miss the
+/// cache and cost more than the search. Here each candidate's features and
+/// index lie side by side, and a sample reads contiguous runs: in every
+/// column whose `|m_xy|` range meets `[f_xy − r, f_xy + r]`, the entries
+/// whose `m_z` is within the chord of the radius-`r` disc over that column.
+///
+/// **Exactness.** The bounds only choose which entries [`is_match`] tests,
+/// and they come from the entries' own values: each column keeps the least
+/// and the largest `|m_xy|` of its entries, so `dmin`, the distance from
+/// the sample's `f_xy` to that range, is at most every entry's `|X|`, the
+/// exact difference in `|m_xy|`. A node that passes `is_match` (three f32
+/// roundings of relative error `u = 2⁻²⁴` each way) has exact differences
+/// with `X² + Y² ≤ δ²(1 + u)⁸ < δ²(1 + 5·10⁻⁷)`, while the search radius is
+/// `r = δ(1 + 10⁻⁵) + 10⁻⁶`, so `Y² ≤ r² − dmin² − 1.9·10⁻⁵ δ²`: the chord
+/// half-height `√(r² − dmin²)`, evaluated in f64 (relative error near
+/// 10⁻¹⁶), exceeds `|Y|` by far more than the rounding of `f_z ± h` (an
+/// f32 square that underflows errs by under 10⁻⁴⁴, far below the 10⁻⁶ in
+/// `r`). So every match is tested and the result is the brute force's.
+/// Nodes with a non-finite feature are kept aside and tested against every
+/// sample, and a sample whose arithmetic is not finite (an infinite
+/// feature, or `δ²` overflowing f32) is tested against every node.
 pub struct FeatureIndex {
-    tree: ImmutableKdTree<f32, 2>,
+    /// Entries sorted by column, then `m_z`.
+    entries: Vec<Entry>,
+    /// Column k holds `entries[start[k]..start[k + 1]]`.
+    start: Vec<u32>,
+    /// Least and largest `|m_xy|` of each column's entries; both are
+    /// non-decreasing from column to column.
+    span: Vec<[f32; 2]>,
+    /// Nodes with a non-finite feature.
+    odd: Vec<u32>,
     len: usize,
+}
+
+/// A node's features and index, as the search reads them.
+#[derive(Debug, Clone, Copy)]
+struct Entry {
+    fz: f32,
+    fxy: f32,
+    node: u32,
 }
 
 impl FeatureIndex {
     /// Builds the index over the nodes' features.
     pub fn build(nodes: &[MapNode]) -> Self {
-        let points: Vec<[f32; 2]> = nodes.iter().map(|n| [n.fxy, n.fz]).collect();
-        let tree = ImmutableKdTree::new_from_slice(&points)
-            .expect("a map has fewer than 2^32 nodes (checked when the map is read)");
+        let finite = |n: &MapNode| n.fxy.is_finite() && n.fz.is_finite();
+        let odd = (0..nodes.len() as u32)
+            .filter(|&j| !finite(&nodes[j as usize]))
+            .collect();
+        let entries: Vec<Entry> = nodes
+            .iter()
+            .zip(0u32..)
+            .filter(|(n, _)| finite(n))
+            .map(|(n, node)| Entry {
+                fz: n.fz,
+                fxy: n.fxy,
+                node,
+            })
+            .collect();
+        // About √n columns of equal |m_xy| width, so that a column holds
+        // about √n entries and a sample reads few runs, each long.
+        let (lo, hi) = entries
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), e| {
+                (lo.min(e.fxy as f64), hi.max(e.fxy as f64))
+            });
+        let columns = (entries.len() as f64).sqrt().ceil().max(1.0) as u32;
+        let width = (hi - lo) / columns as f64;
+        // Monotone in |m_xy| (rounding is monotone), so the columns' ranges
+        // do not overlap and come in order.
+        let column = |e: &Entry| {
+            if width > 0.0 {
+                (((e.fxy as f64 - lo) / width) as u32).min(columns - 1)
+            } else {
+                0
+            }
+        };
+        let mut keyed: Vec<(u32, Entry)> = entries.iter().map(|e| (column(e), *e)).collect();
+        keyed.sort_unstable_by(|(ka, a), (kb, b)| {
+            ka.cmp(kb)
+                .then(a.fz.total_cmp(&b.fz))
+                .then(a.node.cmp(&b.node))
+        });
+        let (mut start, mut span) = (vec![0u32], Vec::new());
+        let mut a = 0;
+        while a < keyed.len() {
+            let k = keyed[a].0;
+            let b = a + keyed[a..].partition_point(|&(c, _)| c == k);
+            span.push(
+                keyed[a..b]
+                    .iter()
+                    .fold([f32::INFINITY, f32::NEG_INFINITY], |s, (_, e)| {
+                        [s[0].min(e.fxy), s[1].max(e.fxy)]
+                    }),
+            );
+            start.push(b as u32);
+            a = b;
+        }
+        let entries = keyed.into_iter().map(|(_, e)| e).collect();
         Self {
-            tree,
+            entries,
+            start,
+            span,
+            odd,
             len: nodes.len(),
         }
     }
@@ -94,27 +194,54 @@ impl FeatureIndex {
         if self.len == 0 || sample.delta.is_nan() || sample.delta < 0.0 {
             return;
         }
-        // Search slightly wider than δ so that the tree's own rounding can
-        // never drop a node; is_match then decides exactly.
-        let r = sample.delta * (1.0 + 1e-5) + 1e-6;
         set.fit(self.len);
-        self.tree
-            .query(&[sample.fxy, sample.fz])
-            .within::<SquaredEuclidean<f32>>(r * r)
-            .unsorted()
-            .visit(|item| {
-                if is_match(sample, &nodes[item.item as usize]) {
-                    set.insert(item.item);
+        // Wider than δ, so that no rounding can leave a match out (see the
+        // type's documentation); is_match then decides exactly.
+        let r = sample.delta as f64 * (1.0 + 1e-5) + 1e-6;
+        let (fxy, fz) = (sample.fxy as f64, sample.fz as f64);
+        let bounded = fxy.is_finite() && fz.is_finite() && r.is_finite();
+        if !bounded || (sample.delta * sample.delta).is_infinite() {
+            // Infinite arithmetic (δ² overflowing, an infinite feature)
+            // matches nodes at any distance: test them all.
+            for (j, node) in (0u32..).zip(nodes) {
+                if is_match(sample, node) {
+                    set.insert(j);
                 }
-            });
+            }
+            set.drain_into(out);
+            return;
+        }
+        let first = self.span.partition_point(|s| (s[1] as f64) < fxy - r);
+        for (k, s) in self.span.iter().enumerate().skip(first) {
+            if s[0] as f64 > fxy + r {
+                break;
+            }
+            let dmin = (s[0] as f64 - fxy).max(fxy - s[1] as f64).max(0.0);
+            let h = (r * r - dmin * dmin).max(0.0).sqrt();
+            let column = &self.entries[self.start[k] as usize..self.start[k + 1] as usize];
+            let from = column.partition_point(|e| (e.fz as f64) < fz - h);
+            for e in &column[from..] {
+                if e.fz as f64 > fz + h {
+                    break;
+                }
+                if within(sample, e.fxy, e.fz) {
+                    set.insert(e.node);
+                }
+            }
+        }
+        for &j in &self.odd {
+            if is_match(sample, &nodes[j as usize]) {
+                set.insert(j);
+            }
+        }
         set.drain_into(out);
     }
 }
 
-/// A set of node indices reused from sample to sample. The tree finds a
-/// sample's matches in its own order; collecting them here and reading them
+/// A set of node indices reused from sample to sample. The index finds a
+/// sample's matches column by column; collecting them here and reading them
 /// back word by word gives them in increasing index order without a sort
-/// (which cost as much as the tree search itself).
+/// (which cost as much as a k-d tree search).
 #[derive(Debug, Default)]
 pub struct NodeSet {
     words: Vec<u64>,

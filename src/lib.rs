@@ -38,7 +38,7 @@
 //! (`tests/architecture.rs` checks it; `docs/architecture.md` draws it):
 //!
 //! 1. basic types: [`error`], [`validate`], [`stats`], [`transform`],
-//!    [`trajectory`], [`layout`];
+//!    [`trajectory`], [`layout`], [`prefetch`];
 //! 2. data: [`map`] (the BCO lattice, field models, the Gaussian-process map
 //!    builder), [`recording`] (odometry at magnetometer times, λ-bins,
 //!    windows) and [`mag_bias`] (the magnetometer's offset from the
@@ -96,6 +96,7 @@ pub mod params;
 pub mod pf;
 #[cfg(feature = "plot")]
 pub mod plot;
+pub mod prefetch;
 pub mod recording;
 pub mod refine;
 pub mod shard;

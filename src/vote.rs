@@ -15,6 +15,7 @@
 //! trigonometry. The same f32 expression is in `shaders/vote.wgsl`.
 
 use crate::layout::{MapNode, Sample, Vote};
+use crate::prefetch::prefetch;
 
 /// The vote of one matched pair (input measurement, map node).
 #[inline]
@@ -47,14 +48,20 @@ pub fn cast_votes(
     out: &mut Vec<Vote>,
 ) {
     for (i, sample) in samples.iter().enumerate() {
-        let range = offsets[i] as usize..offsets[i + 1] as usize;
-        out.extend(
-            nodes_matched[range]
-                .iter()
-                .map(|&j| cast_vote(sample, &nodes[j as usize])),
-        );
+        let matched = &nodes_matched[offsets[i] as usize..offsets[i + 1] as usize];
+        out.extend(matched.iter().enumerate().map(|(k, &j)| {
+            // A sample's matches on a large map are scattered across it
+            // (at 10⁶ nodes, one in fifty): ask for the node ahead.
+            if let Some(&ahead) = matched.get(k + PREFETCH_AHEAD) {
+                prefetch(&nodes[ahead as usize]);
+            }
+            cast_vote(sample, &nodes[j as usize])
+        }));
     }
 }
+
+/// How many matches ahead [`cast_votes`] asks for a node's cache line.
+const PREFETCH_AHEAD: usize = 32;
 
 /// A vote's image in R⁵, `f(x, y, z, ψ) = (x, y, z, r cos ψ, r sin ψ)`
 /// (paper, eq. 3), where Euclidean distance approximates the pose distance.

@@ -21,6 +21,7 @@ const LAYERS: &[(&str, &[&str])] = &[
             "transform",
             "trajectory",
             "layout",
+            "prefetch",
         ],
     ),
     ("data", &["map", "recording", "mag_bias"]),

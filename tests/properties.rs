@@ -90,7 +90,7 @@ proptest! {
     }
 
     #[test]
-    fn kd_range_search_equals_brute_force(
+    fn feature_index_equals_brute_force(
         feats in prop::collection::vec((0.0..40.0f32, -60.0..0.0f32), 1..400),
         queries in prop::collection::vec((0.0..40.0f32, -60.0..0.0f32, 0.0..4.0f32), 1..30),
         snap in prop::bool::ANY,
@@ -142,6 +142,104 @@ proptest! {
 
 /// Points spread over a large area trigger the coarse-cell path of the
 /// DBSCAN index; it must agree with the brute force as well.
+/// A node with the given features (the rest does not enter matching).
+fn feature_node(fxy: f32, fz: f32) -> MapNode {
+    MapNode {
+        px: 0.0,
+        py: 0.0,
+        pz: 0.0,
+        hx: 1.0,
+        hy: 0.0,
+        fxy,
+        fz,
+        pad: 0.0,
+    }
+}
+
+/// A sample with the given features and radius.
+fn feature_sample(fxy: f32, fz: f32, delta: f32) -> Sample {
+    Sample {
+        px: 0.0,
+        py: 0.0,
+        pz: 0.0,
+        hx: 1.0,
+        hy: 0.0,
+        fxy,
+        fz,
+        delta,
+    }
+}
+
+/// The index on a map large enough for hundreds of columns, with many
+/// nodes on shared feature values (ties, empty columns between dense
+/// ones), and on the values where arithmetic stops being finite: nodes
+/// with NaN or infinite features, samples with an infinite or NaN feature,
+/// radii whose square overflows f32, zero and subnormal radii.
+#[test]
+fn feature_index_equals_brute_force_on_large_and_extreme_inputs() {
+    let mut rng = 0x2545_f491_4f6c_dd1du64;
+    let mut uniform = move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        (rng >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let mut nodes: Vec<MapNode> = (0..60_000)
+        .map(|k| {
+            let (a, b) = (uniform() * 60.0, uniform() * 80.0 - 70.0);
+            // A third on a 0.25 µT grid, a few in two tight clumps.
+            match k % 6 {
+                0 | 1 => feature_node((a * 4.0).round() / 4.0, (b * 4.0).round() / 4.0),
+                2 => feature_node(12.5 + a * 1e-6, -30.0 + b * 1e-6),
+                _ => feature_node(a, b),
+            }
+        })
+        .collect();
+    let special = [
+        f32::NAN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        1e30,
+        -1e30,
+        1e-40,
+    ];
+    for (k, &v) in special.iter().enumerate() {
+        nodes[k * 997] = feature_node(v, -20.0);
+        nodes[k * 997 + 1] = feature_node(20.0, v);
+    }
+    let index = FeatureIndex::build(&nodes);
+    let mut set = NodeSet::default();
+    let mut samples: Vec<Sample> = (0..300)
+        .map(|k| {
+            let (a, b) = (uniform() * 64.0 - 2.0, uniform() * 84.0 - 72.0);
+            let delta = [0.0, 0.25, 0.7, 3.0, uniform() * 3.0][k % 5];
+            if k % 3 == 0 {
+                feature_sample((a * 4.0).round() / 4.0, (b * 4.0).round() / 4.0, delta)
+            } else {
+                feature_sample(a, b, delta)
+            }
+        })
+        .collect();
+    for &v in &special {
+        samples.push(feature_sample(v, -20.0, 1.0));
+        samples.push(feature_sample(20.0, v, 1.0));
+        samples.push(feature_sample(20.0, -20.0, v));
+        samples.push(feature_sample(v, -20.0, f32::INFINITY));
+    }
+    samples.push(feature_sample(12.5, -30.0, 1e-7));
+    samples.push(feature_sample(12.5, -30.0, 2e19));
+    for s in &samples {
+        let mut got = Vec::new();
+        index.matches(s, &nodes, &mut set, &mut got);
+        let want = if s.delta >= 0.0 {
+            matches_brute_force(s, &nodes)
+        } else {
+            Vec::new()
+        };
+        assert_eq!(got, want, "sample {s:?}");
+    }
+}
+
 #[test]
 fn dbscan_sparse_layout_equals_brute_force() {
     let mut votes = Vec::new();

@@ -3,7 +3,7 @@
 //! around the sample's feature, at the grid level its δ picks
 //! ([`FeatureLevels::for_sample`]), and decided by the exact predicate
 //! [`is_match`](crate::features::is_match) — so the match set is the one the
-//! k-d tree ([`FeatureIndex`](crate::features::FeatureIndex)) finds.
+//! CPU path's [`FeatureIndex`](crate::features::FeatureIndex) finds.
 //!
 //! Shader: `shaders/range_match.wgsl`; [`range_match`] is its CPU mirror.
 //! The emit pass is the [`vote`](super::vote) stage.

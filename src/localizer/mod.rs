@@ -136,7 +136,7 @@ pub struct WindowConfidence {
 /// Time spent in each stage of the CPU path, in seconds of CPU time.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct CpuStageTimes {
-    /// Feature range search in the k-d tree.
+    /// Feature range search ([`FeatureIndex`]).
     pub matching: f64,
     /// Casting the votes.
     pub voting: f64,
