@@ -12,7 +12,7 @@
 //!   this is the paper's state written relative to the odometry).
 //! - **Height**: the paper's filter is 2-D, so z is not in the state. The
 //!   sensor's height in `w` is a fixed walking height ([`PfParams::height`],
-//!   by default the middle of the map's vertical extent) plus the window's
+//!   by default the best-mapped height, [`best_mapped_height`]) plus the window's
 //!   odometry z relative to its mean: the walk keeps its own ups and downs,
 //!   and `T_wa`'s z is `height − mean z_a`.
 //! - **Measurements**: the λ-down-sampled measurements of the window (the
@@ -136,7 +136,8 @@ pub struct PfParams {
     /// Yaw process noise (rad per √m travelled).
     pub yaw_noise: f64,
     /// Walking height in the map frame (m) at the window's mean odometry
-    /// height; `None`: the middle of the map's vertical extent.
+    /// height; `None`: the best-mapped height ([`best_mapped_height`]: on a
+    /// map of several storeys, a storey, not the stairwell between them).
     pub height: Option<f64>,
     /// Resample when the effective sample size falls below this fraction of
     /// N. Paper: 0.5.
@@ -311,6 +312,49 @@ fn rotate(s: f64, c: f64, v: &Vector3<f64>) -> Vector3<f64> {
     Vector3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
 }
 
+/// The middle of the map's largest storey: the height a 2-D filter covers
+/// best. A storey is a run of node heights, each within `lambda` of the
+/// next, each holding at least half as many nodes as the fullest height;
+/// the largest holds the most nodes (ties: the lower). On a one-storey map
+/// this is the middle of its vertical extent, which on a building of
+/// several would fall between the storeys (the simulated offices: a
+/// stairwell of 11 m² at 3.1 m between two floors). `None` for an empty
+/// map.
+pub fn best_mapped_height(map: &MagneticMap, lambda: f64) -> Option<f64> {
+    let mut z: Vec<f64> = map.positions.iter().map(|p| p.z).collect();
+    z.sort_by(f64::total_cmp);
+    // Distinct heights and their node counts, in increasing order.
+    let mut levels: Vec<(f64, usize)> = Vec::new();
+    for h in z {
+        match levels.last_mut() {
+            Some((last, count)) if *last == h => *count += 1,
+            _ => levels.push((h, 1)),
+        }
+    }
+    let fullest = levels.iter().map(|l| l.1).max()?;
+    let full = |k: usize| 2 * levels[k].1 >= fullest;
+    let (mut best, mut best_nodes) = (None, 0);
+    let mut k = 0;
+    while k < levels.len() {
+        if !full(k) {
+            k += 1;
+            continue;
+        }
+        let first = k;
+        let mut nodes = levels[k].1;
+        while k + 1 < levels.len() && levels[k + 1].0 - levels[k].0 <= lambda && full(k + 1) {
+            k += 1;
+            nodes += levels[k].1;
+        }
+        if nodes > best_nodes {
+            best = Some(0.5 * (levels[first].0 + levels[k].0));
+            best_nodes = nodes;
+        }
+        k += 1;
+    }
+    best
+}
+
 impl ParticleFilter {
     /// Prepares `map` for the filter. `params` gives the lattice step λ (of
     /// the map and of the down-sampled measurements) and the window
@@ -320,7 +364,10 @@ impl ParticleFilter {
         params.validate()?;
         pf.validate()?;
         let (lo, hi) = map.bounds().ok_or(Error::EmptyMap)?;
-        let height = pf.height.unwrap_or(0.5 * (lo.z + hi.z));
+        let height = pf
+            .height
+            .or_else(|| best_mapped_height(map, params.lambda))
+            .unwrap_or(0.5 * (lo.z + hi.z));
         let interp = FieldInterpolator::new(map, params.lambda);
         // The particles roam the whole map: fit every node's model now, on
         // all cores, rather than one at a time as particles reach them.
@@ -737,6 +784,51 @@ mod tests {
         let vertical = Vector3::new(0.0, 0.0, -40.0);
         assert!(initial_yaw(&vertical, &Vector3::new(1.0, 0.0, 0.0)).is_none());
         assert!(initial_yaw(&Vector3::new(1.0, 0.0, 0.0), &vertical).is_none());
+    }
+
+    #[test]
+    fn the_default_height_is_a_storey_not_the_stairwell() {
+        // Two 10 m storeys 3.5 m apart joined by a 1 m² stairwell: the
+        // middle of the map's vertical extent lies in the stairwell.
+        let field = dipole_field(4, 10.0, 10);
+        let lower = lattice_map(&field, 10.0, (0.75, 1.75), 0.5);
+        let upper = lattice_map(&field, 10.0, (4.25, 5.25), 0.5);
+        let stairs = lattice_map(&field, 1.0, (2.25, 3.75), 0.5);
+        let mut map = lower.clone();
+        for m in [&upper, &stairs] {
+            map.positions.extend(&m.positions);
+            map.fields.extend(&m.fields);
+        }
+        let filter = ParticleFilter::new(&map, &Params::default(), PfParams::default()).unwrap();
+        // Both storeys hold the same nodes: the lower one, in its middle.
+        assert!(
+            (filter.height() - 1.25).abs() < 1e-12,
+            "{}",
+            filter.height()
+        );
+        assert!(filter.prior_area() > 90.0, "{}", filter.prior_area());
+        // With the upper storey larger, the filter walks there.
+        let big = lattice_map(&field, 12.0, (4.25, 5.25), 0.5);
+        let mut map = lower.clone();
+        for m in [&big, &stairs] {
+            map.positions.extend(&m.positions);
+            map.fields.extend(&m.fields);
+        }
+        assert_eq!(best_mapped_height(&map, 0.5), Some(4.75));
+        // One storey: the middle of the map's vertical extent.
+        assert_eq!(best_mapped_height(&lower, 0.5), Some(1.25));
+        assert_eq!(
+            best_mapped_height(&MagneticMap::new(vec![], vec![]), 0.5),
+            None
+        );
+        // A given height is kept.
+        let pf = PfParams {
+            height: Some(3.0),
+            ..PfParams::default()
+        };
+        let filter = ParticleFilter::new(&map, &Params::default(), pf).unwrap();
+        assert_eq!(filter.height(), 3.0);
+        assert!(filter.prior_area() < 5.0, "{}", filter.prior_area());
     }
 
     #[test]

@@ -98,12 +98,10 @@ proptest! {
         // With `snap`, features sit on a coarse grid so that many ties and
         // boundary cases (distance exactly δ) occur.
         let q = |v: f32| if snap { (v * 2.0).round() / 2.0 } else { v };
-        let nodes: Vec<MapNode> = feats.iter().map(|&(a, b)| MapNode {
-            px: 0.0, py: 0.0, pz: 0.0, hx: 1.0, hy: 0.0, fxy: q(a), fz: q(b), pad: 0.0,
-        }).collect();
+        let nodes: Vec<MapNode> = feats.iter().map(|&(a, b)| feature_node(q(a), q(b))).collect();
         let index = FeatureIndex::build(&nodes);
         for &(a, b, d) in &queries {
-            let sample = Sample { px: 0.0, py: 0.0, pz: 0.0, hx: 1.0, hy: 0.0, fxy: q(a), fz: q(b), delta: q(d) };
+            let sample = feature_sample(q(a), q(b), q(d));
             let mut got = Vec::new();
             MATCH_SET.with_borrow_mut(|set| index.matches(&sample, &nodes, set, &mut got));
             prop_assert_eq!(got, matches_brute_force(&sample, &nodes));
@@ -140,8 +138,6 @@ proptest! {
     }
 }
 
-/// Points spread over a large area trigger the coarse-cell path of the
-/// DBSCAN index; it must agree with the brute force as well.
 /// A node with the given features (the rest does not enter matching).
 fn feature_node(fxy: f32, fz: f32) -> MapNode {
     MapNode {
@@ -240,6 +236,8 @@ fn feature_index_equals_brute_force_on_large_and_extreme_inputs() {
     }
 }
 
+/// Points spread over a large area trigger the coarse-cell path of the
+/// DBSCAN index; it must agree with the brute force as well.
 #[test]
 fn dbscan_sparse_layout_equals_brute_force() {
     let mut votes = Vec::new();
