@@ -331,18 +331,18 @@ fn range_match_matches_mirror_and_kd_tree() {
             want,
             "case {case}"
         );
-        // The grid finds exactly what the k-d tree and brute force find.
+        // The grid finds exactly what the feature index and brute force find.
         let index = FeatureIndex::build(nodes);
         let mut set = NodeSet::default();
         for (s, &count) in samples.iter().zip(&want) {
-            let mut tree = Vec::new();
-            index.matches(s, nodes, &mut set, &mut tree);
+            let mut indexed = Vec::new();
+            index.matches(s, nodes, &mut set, &mut indexed);
             let brute = if s.delta >= 0.0 {
                 matches_brute_force(s, nodes)
             } else {
                 Vec::new()
             };
-            assert_eq!(tree, brute, "case {case}");
+            assert_eq!(indexed, brute, "case {case}");
             assert_eq!(grid_matches(&grid, nodes, s), brute, "case {case}");
             assert_eq!(count as usize, brute.len(), "case {case}");
         }
