@@ -391,15 +391,15 @@ impl Localizer {
         self.candidate_with(window, &mut Scratch::default())
     }
 
+    /// The candidate of one prepared window, in `scratch`'s buffers.
     fn candidate_with(&self, window: &PreparedWindow, scratch: &mut Scratch) -> Candidate {
-        self.cast(window, scratch);
-        let clustering = scratch.dbscan.votes(&scratch.votes, &self.dbscan_params());
-        let est = estimate(&scratch.votes, clustering);
-        self.candidate_from(window, scratch.votes.len(), est)
+        // The stage times cost five clock reads (about 0.1 µs; a window
+        // takes 0.3 ms or more): one code path, timed or not.
+        self.candidate_timed(window, scratch, &mut CpuStageTimes::default())
     }
 
-    /// [`Localizer::candidate_with`] with the time of each stage added to
-    /// `times`.
+    /// The candidate of one prepared window, in `scratch`'s buffers, with
+    /// the time of each stage added to `times`.
     fn candidate_timed(
         &self,
         window: &PreparedWindow,
