@@ -72,14 +72,18 @@ fn within(sample: &Sample, fxy: f32, fz: f32) -> bool {
 /// and they come from the entries' own values: each column keeps the least
 /// and the largest `|m_xy|` of its entries, so `dmin`, the distance from
 /// the sample's `f_xy` to that range, is at most every entry's `|X|`, the
-/// exact difference in `|m_xy|`. A node that passes `is_match` (three f32
-/// roundings of relative error `u = 2⁻²⁴` each way) has exact differences
-/// with `X² + Y² ≤ δ²(1 + u)⁸ < δ²(1 + 5·10⁻⁷)`, while the search radius is
-/// `r = δ(1 + 10⁻⁵) + 10⁻⁶`, so `Y² ≤ r² − dmin² − 1.9·10⁻⁵ δ²`: the chord
-/// half-height `√(r² − dmin²)`, evaluated in f64 (relative error near
-/// 10⁻¹⁶), exceeds `|Y|` by far more than the rounding of `f_z ± h` (an
-/// f32 square that underflows errs by under 10⁻⁴⁴, far below the 10⁻⁶ in
-/// `r`). So every match is tested and the result is the brute force's.
+/// exact difference in `|m_xy|`. A node that passes `is_match` (a few f32
+/// roundings of relative error at most `u = 2⁻²⁴`, squares that underflow
+/// by less than 10⁻⁴⁴) has exact differences with
+/// `X² + Y² < δ²(1 + 5·10⁻⁷) + 10⁻⁴⁴`, while the search radius is
+/// `r = δ(1 + 10⁻⁵) + 10⁻⁶`; so `Y²` stays below `r² − dmin²` by at least
+/// `1.9·10⁻⁵ δ² + 10⁻¹²`, more than the f64 evaluation of the chord
+/// half-height `h = √(r² − dmin²)` (relative error near 10⁻¹⁶) can lose.
+/// And the rounding of `f_z ± h` or `f_xy ± r` never shuts out an entry
+/// within the exact bounds: entries are f32 values, exact in f64, and
+/// rounding is monotone. So every match is tested and the result is the
+/// brute force's.
+///
 /// Nodes with a non-finite feature are kept aside and tested against every
 /// sample, and a sample whose arithmetic is not finite (an infinite
 /// feature, or `δ²` overflowing f32) is tested against every node.
