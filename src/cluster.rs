@@ -135,7 +135,7 @@
 //! cell boundaries, `min_pts` 1 and 2, the yaw cut, NaN and degenerate ε.
 
 use crate::layout::Vote;
-use crate::prefetch::prefetch;
+use crate::prefetch::{AHEAD, prefetch};
 use crate::vote::embed;
 
 /// Label of a point that belongs to no cluster.
@@ -411,9 +411,6 @@ impl Points for Embedding<'_> {
         prefetch(&self.votes[i]);
     }
 }
-
-/// How many items ahead [`Grid::fill`]'s scattered reads are asked for.
-const AHEAD: usize = 32;
 
 /// Points tested at once by [`near_lanes`].
 const LANES: usize = 4;

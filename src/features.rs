@@ -112,27 +112,26 @@ impl FeatureIndex {
     /// Builds the index over the nodes' features.
     pub fn build(nodes: &[MapNode]) -> Self {
         let finite = |n: &MapNode| n.fxy.is_finite() && n.fz.is_finite();
-        let odd = (0..nodes.len() as u32)
+        let odd: Vec<u32> = (0..nodes.len() as u32)
             .filter(|&j| !finite(&nodes[j as usize]))
             .collect();
-        let entries: Vec<Entry> = nodes
-            .iter()
-            .zip(0u32..)
-            .filter(|(n, _)| finite(n))
-            .map(|(n, node)| Entry {
-                fz: n.fz,
-                fxy: n.fxy,
-                node,
-            })
-            .collect();
+        let entries = || {
+            nodes
+                .iter()
+                .zip(0u32..)
+                .filter(|(n, _)| finite(n))
+                .map(|(n, node)| Entry {
+                    fz: n.fz,
+                    fxy: n.fxy,
+                    node,
+                })
+        };
         // About √n columns of equal |m_xy| width, so that a column holds
         // about √n entries and a sample reads few runs, each long.
-        let (lo, hi) = entries
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), e| {
-                (lo.min(e.fxy as f64), hi.max(e.fxy as f64))
-            });
-        let columns = (entries.len() as f64).sqrt().ceil().max(1.0) as u32;
+        let (lo, hi) = entries().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), e| {
+            (lo.min(e.fxy as f64), hi.max(e.fxy as f64))
+        });
+        let columns = ((nodes.len() - odd.len()) as f64).sqrt().ceil().max(1.0) as u32;
         let width = (hi - lo) / columns as f64;
         // Monotone in |m_xy| (rounding is monotone), so the columns' ranges
         // do not overlap and come in order.
@@ -143,7 +142,7 @@ impl FeatureIndex {
                 0
             }
         };
-        let mut keyed: Vec<(u32, Entry)> = entries.iter().map(|e| (column(e), *e)).collect();
+        let mut keyed: Vec<(u32, Entry)> = entries().map(|e| (column(&e), e)).collect();
         keyed.sort_unstable_by(|(ka, a), (kb, b)| {
             ka.cmp(kb)
                 .then(a.fz.total_cmp(&b.fz))
@@ -198,7 +197,6 @@ impl FeatureIndex {
         if self.len == 0 || sample.delta.is_nan() || sample.delta < 0.0 {
             return;
         }
-        set.fit(self.len);
         // Wider than δ, so that no rounding can leave a match out (see the
         // type's documentation); is_match then decides exactly.
         let r = sample.delta as f64 * (1.0 + 1e-5) + 1e-6;
@@ -207,14 +205,10 @@ impl FeatureIndex {
         if !bounded || (sample.delta * sample.delta).is_infinite() {
             // Infinite arithmetic (δ² overflowing, an infinite feature)
             // matches nodes at any distance: test them all.
-            for (j, node) in (0u32..).zip(nodes) {
-                if is_match(sample, node) {
-                    set.insert(j);
-                }
-            }
-            set.drain_into(out);
+            out.extend(matches_brute_force(sample, nodes));
             return;
         }
+        set.fit(self.len);
         let first = self.span.partition_point(|s| (s[1] as f64) < fxy - r);
         for (k, s) in self.span.iter().enumerate().skip(first) {
             if s[0] as f64 > fxy + r {

@@ -324,35 +324,22 @@ pub fn best_mapped_height(map: &MagneticMap, lambda: f64) -> Option<f64> {
     let mut z: Vec<f64> = map.positions.iter().map(|p| p.z).collect();
     z.sort_by(f64::total_cmp);
     // Distinct heights and their node counts, in increasing order.
-    let mut levels: Vec<(f64, usize)> = Vec::new();
-    for h in z {
-        match levels.last_mut() {
-            Some((last, count)) if *last == h => *count += 1,
-            _ => levels.push((h, 1)),
-        }
-    }
+    let levels: Vec<(f64, usize)> = z.chunk_by(|a, b| a == b).map(|c| (c[0], c.len())).collect();
     let fullest = levels.iter().map(|l| l.1).max()?;
-    let full = |k: usize| 2 * levels[k].1 >= fullest;
-    let (mut best, mut best_nodes) = (None, 0);
-    let mut k = 0;
-    while k < levels.len() {
-        if !full(k) {
-            k += 1;
-            continue;
-        }
-        let first = k;
-        let mut nodes = levels[k].1;
-        while k + 1 < levels.len() && levels[k + 1].0 - levels[k].0 <= lambda && full(k + 1) {
-            k += 1;
-            nodes += levels[k].1;
-        }
-        if nodes > best_nodes {
-            best = Some(0.5 * (levels[first].0 + levels[k].0));
-            best_nodes = nodes;
-        }
-        k += 1;
-    }
-    best
+    let full = |l: &(f64, usize)| 2 * l.1 >= fullest;
+    levels
+        .chunk_by(|a, b| full(a) && full(b) && b.0 - a.0 <= lambda)
+        .filter(|storey| full(&storey[0]))
+        .map(|storey| {
+            let nodes: usize = storey.iter().map(|l| l.1).sum();
+            (nodes, 0.5 * (storey[0].0 + storey[storey.len() - 1].0))
+        })
+        // The first of the largest: the lowest on a tie.
+        .fold(None, |best: Option<(usize, f64)>, s| match best {
+            Some(b) if b.0 >= s.0 => Some(b),
+            _ => Some(s),
+        })
+        .map(|(_, height)| height)
 }
 
 impl ParticleFilter {

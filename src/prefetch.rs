@@ -3,6 +3,10 @@
 //! reads miss every cache, and asking for them a few dozen items early lets
 //! the memory work while the CPU computes.
 
+/// How many items ahead of its use a scattered read is asked for: far
+/// enough for a memory access to finish, near enough for the line to stay.
+pub const AHEAD: usize = 32;
+
 /// Asks the CPU to bring the cache line holding `item` into the caches.
 /// A hint only: it reads nothing and changes no result.
 #[inline(always)]

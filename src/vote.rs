@@ -15,7 +15,7 @@
 //! trigonometry. The same f32 expression is in `shaders/vote.wgsl`.
 
 use crate::layout::{MapNode, Sample, Vote};
-use crate::prefetch::prefetch;
+use crate::prefetch::{AHEAD, prefetch};
 
 /// The vote of one matched pair (input measurement, map node).
 #[inline]
@@ -52,16 +52,13 @@ pub fn cast_votes(
         out.extend(matched.iter().enumerate().map(|(k, &j)| {
             // A sample's matches on a large map are scattered across it
             // (at 10⁶ nodes, one in fifty): ask for the node ahead.
-            if let Some(&ahead) = matched.get(k + PREFETCH_AHEAD) {
+            if let Some(&ahead) = matched.get(k + AHEAD) {
                 prefetch(&nodes[ahead as usize]);
             }
             cast_vote(sample, &nodes[j as usize])
         }));
     }
 }
-
-/// How many matches ahead [`cast_votes`] asks for a node's cache line.
-const PREFETCH_AHEAD: usize = 32;
 
 /// A vote's image in R⁵, `f(x, y, z, ψ) = (x, y, z, r cos ψ, r sin ψ)`
 /// (paper, eq. 3), where Euclidean distance approximates the pose distance.

@@ -123,8 +123,8 @@ pub struct PfArgs {
     /// Yaw process noise (rad per √m travelled).
     #[arg(long, default_value_t = PfParams::default().yaw_noise)]
     pub pf_yaw_noise: f64,
-    /// Walking height in the map frame (m) [default: the node height with the
-    /// most map nodes within λ, i.e. the best-mapped storey].
+    /// Walking height in the map frame (m) [default: the middle of the map's
+    /// largest storey].
     #[arg(long)]
     pub pf_height: Option<f64>,
 }
