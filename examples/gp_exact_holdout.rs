@@ -37,23 +37,16 @@
 //! Each row prints the log marginal likelihood (up to the constant) and the
 //! held-out RMSE (µT per component, against the measured field: it includes
 //! the query's own noise).
-use maght::io::{mag_csv, tum};
 use maght::map::kernel::{KernelRegression, Support};
-use maght::recording::{PlacedSample, Recording};
-use nalgebra::{Cholesky, DMatrix, DVector, Dyn, Matrix3, UnitQuaternion, Vector3};
+use maght::recording::PlacedSample;
+use maght::testkit::placed_at_ground_truth;
+use nalgebra::{Cholesky, DMatrix, DVector, Dyn, Matrix3, Vector3};
 use std::path::Path;
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
 /// Prior variance of each constant-field component (µT², as `maght map build`).
 const SIGMA2_LIN: f64 = 650.0;
-
-fn placed(dir: &Path, lambda: f64) -> Res<Vec<PlacedSample>> {
-    let (p, m) = (dir.join("gt.tum"), dir.join("mag.csv"));
-    let poses = tum::read_tum(&p)?;
-    let mag = mag_csv::read_mag(&m)?;
-    Ok(Recording::from_files(&poses, &p, &mag, &m, &UnitQuaternion::identity(), lambda)?.samples)
-}
 
 /// A prior: SE terms `(ξ µT², l m)`, the noise variance (µT²), and whether
 /// the field is curl-free (the gradient of an SE potential) or has
@@ -235,11 +228,11 @@ fn main() -> Res<()> {
         return Err("usage: gp_exact_holdout SURVEY_DIR QUERY_DIR LAMBDA [--squares SIDE]".into());
     }
     let lambda: f64 = args[3].parse()?;
-    let survey = placed(Path::new(&args[1]), lambda)?;
+    let survey = placed_at_ground_truth(Path::new(&args[1]), lambda)?;
     if let Some(side) = args.get(5).filter(|_| args[4] == "--squares") {
         return fit_squares(&survey, side.parse()?);
     }
-    let query: Vec<PlacedSample> = placed(Path::new(&args[2]), lambda)?
+    let query: Vec<PlacedSample> = placed_at_ground_truth(Path::new(&args[2]), lambda)?
         .into_iter()
         .step_by(5)
         .collect();
@@ -271,6 +264,12 @@ fn main() -> Res<()> {
     );
     // Start every fit from the survey's variance about its mean.
     let var = variance(&survey);
+    let row = |name: &str, prior: &Prior| -> Res<()> {
+        let e = rmse(&prior.predict(&survey, &points)?, &truth);
+        let ll = prior.log_likelihood(&survey);
+        println!("| {name} | {} | {ll:.1} | {e:.3} |", describe(prior));
+        Ok(())
+    };
     let mut fitted_curl_free = None;
     for (name, curl_free, terms) in [
         ("curl-free", true, vec![(var, 0.5)]),
@@ -291,40 +290,24 @@ fn main() -> Res<()> {
             noise: 1.0,
             curl_free,
         };
-        let (prior, ll) = fit(start, &survey);
-        let e = rmse(&prior.predict(&survey, &points)?, &truth);
-        println!(
-            "| {name}, fitted | {} | {ll:.1} | {e:.3} |",
-            describe(&prior)
-        );
-        if fitted_curl_free.is_none() {
-            fitted_curl_free = Some(prior);
-        }
+        let (prior, _) = fit(start, &survey);
+        row(&format!("{name}, fitted"), &prior)?;
+        fitted_curl_free.get_or_insert(prior);
     }
     let fitted = fitted_curl_free.ok_or("no curl-free fit")?;
     for l in [0.3, 0.5, 0.8, 1.2, 2.0] {
-        let p = Prior {
+        let prior = Prior {
             terms: vec![(fitted.terms[0].0, l)],
             ..fitted.clone()
         };
-        let e = rmse(&p.predict(&survey, &points)?, &truth);
-        let ll = p.log_likelihood(&survey);
-        println!(
-            "| curl-free, l = {l} m | {} | {ll:.1} | {e:.3} |",
-            describe(&p)
-        );
+        row(&format!("curl-free, l = {l} m"), &prior)?;
     }
     for f in [2.0, 4.0, 8.0, 16.0] {
-        let p = Prior {
+        let prior = Prior {
             noise: fitted.noise * f,
             ..fitted.clone()
         };
-        let e = rmse(&p.predict(&survey, &points)?, &truth);
-        let ll = p.log_likelihood(&survey);
-        println!(
-            "| curl-free, noise × {f} | {} | {ll:.1} | {e:.3} |",
-            describe(&p)
-        );
+        row(&format!("curl-free, noise × {f}"), &prior)?;
     }
     Ok(())
 }

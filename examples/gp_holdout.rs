@@ -25,24 +25,17 @@
 //! against the exact GP on the survey samples of one 1.6 m square (RMS
 //! difference of the means at the query points inside it, µT).
 
-use maght::io::{mag_csv, tum};
 use maght::map::build::{BuildParams, TiledGp};
 use maght::map::fit::{FitOptions, fit_hyper};
 use maght::map::gp::Hyper;
 use maght::map::kernel::{KernelRegression, Support};
-use maght::recording::{PlacedSample, Recording};
-use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
+use maght::recording::PlacedSample;
+use maght::testkit::placed_at_ground_truth;
+use nalgebra::{DMatrix, DVector, Vector3};
 use std::path::Path;
 use std::time::Instant;
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
-
-fn placed(dir: &Path, lambda: f64) -> Res<Vec<PlacedSample>> {
-    let (p, m) = (dir.join("gt.tum"), dir.join("mag.csv"));
-    let poses = tum::read_tum(&p)?;
-    let mag = mag_csv::read_mag(&m)?;
-    Ok(Recording::from_files(&poses, &p, &mag, &m, &UnitQuaternion::identity(), lambda)?.samples)
-}
 
 /// RMS of the residuals and of the z-scores over `points` (indices into
 /// `query`), for predictions `pred` (mean, std) and noise variance `s2`.
@@ -71,8 +64,8 @@ fn main() -> Res<()> {
         return Err("usage: gp_holdout SURVEY_DIR QUERY_DIR LAMBDA".into());
     }
     let lambda: f64 = args[3].parse()?;
-    let survey = placed(Path::new(&args[1]), lambda)?;
-    let query: Vec<PlacedSample> = placed(Path::new(&args[2]), lambda)?
+    let survey = placed_at_ground_truth(Path::new(&args[1]), lambda)?;
+    let query: Vec<PlacedSample> = placed_at_ground_truth(Path::new(&args[2]), lambda)?
         .into_iter()
         .step_by(5)
         .collect();

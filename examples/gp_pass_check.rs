@@ -28,11 +28,10 @@
 //! --sigma2-se --sigma2-noise` (`scripts/gp/pass_check.sh` builds both
 //! maps and localizes with them).
 
-use maght::io::{mag_csv, tum};
 use maght::map::build::{BuildParams, TiledGp};
 use maght::map::fit::{FitOptions, L_MAX, fit_hyper};
-use maght::recording::{PlacedSample, Recording};
-use nalgebra::UnitQuaternion;
+use maght::recording::PlacedSample;
+use maght::testkit::placed_at_ground_truth;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -287,11 +286,7 @@ fn main() -> Result<()> {
     }
     let dir = Path::new(&args[1]);
     let lambda: f64 = args[2].parse()?;
-    let (p, m) = (dir.join("gt.tum"), dir.join("mag.csv"));
-    let poses = tum::read_tum(&p)?;
-    let mag = mag_csv::read_mag(&m)?;
-    let samples =
-        Recording::from_files(&poses, &p, &mag, &m, &UnitQuaternion::identity(), lambda)?.samples;
+    let samples = placed_at_ground_truth(dir, lambda)?;
     let mut params = BuildParams {
         lambda,
         ..BuildParams::default()

@@ -121,6 +121,25 @@ pub fn survey(seed: u64, size: f64, dipoles: usize, seconds: f64, rate: f64, noi
     }
 }
 
+/// The samples of a recorded folder placed at their reference poses: `gt.tum`
+/// (body poses in `w`) and `mag.csv` (magnetometer = body frame) in `dir`,
+/// down-sampled at `lambda` — a survey's `mapping/` folder, or a query's
+/// held-out passes, as the map-building examples score them.
+pub fn placed_at_ground_truth(dir: &Path, lambda: f64) -> crate::Result<Vec<PlacedSample>> {
+    let (poses_path, mag_path) = (dir.join("gt.tum"), dir.join("mag.csv"));
+    let poses = crate::io::tum::read_tum(&poses_path)?;
+    let mag = crate::io::mag_csv::read_mag(&mag_path)?;
+    let recording = Recording::from_files(
+        &poses,
+        &poses_path,
+        &mag,
+        &mag_path,
+        &UnitQuaternion::identity(),
+        lambda,
+    )?;
+    Ok(recording.samples)
+}
+
 /// Writes a scenario in the contract's formats into `dir` (`map.csv`,
 /// `odo.tum`, `mag.csv`, `gt.tum`; see [`write_dataset`]).
 pub fn write_scenario(scenario: &Scenario, dir: &Path) -> crate::Result<DatasetFiles> {
