@@ -66,6 +66,26 @@ pub struct ManifestEntry {
     pub line: u64,
 }
 
+impl ManifestEntry {
+    /// The files this row reads, each with its manifest column: odometry
+    /// and magnetometer (for a bag row, the bag, twice), ground truth and
+    /// the row's BIAS.json when given. No output of a batch may be one of
+    /// them.
+    pub fn input_files(&self) -> impl Iterator<Item = (&'static str, &Path)> {
+        [
+            Some(("odometry", self.odometry.as_path())),
+            Some(("mag", self.mag.as_path())),
+            self.ground_truth.as_deref().map(|p| ("ground_truth", p)),
+            self.mag_bias
+                .as_ref()
+                .and_then(MagBias::source_file)
+                .map(|p| ("mag_bias", p)),
+        ]
+        .into_iter()
+        .flatten()
+    }
+}
+
 /// Reads a manifest. A malformed manifest (header, duplicate or unsafe
 /// names, bad rotation) is an error naming its line; missing recording
 /// files are not checked here: they fail that recording only.
@@ -346,14 +366,16 @@ pub(crate) struct BatchConfig {
 pub(crate) const OWN_FILES: [&str; 3] = ["batch.json", "summary.csv", "summary.json"];
 
 /// Checks, before any work, that no output of the batch in `dir` is one of
-/// its inputs (the map, the manifest, a recording's files): a recording
-/// named so that `DIR/<name>.csv` is an input file is an error naming its
-/// manifest line. Every output must be a regular file or absent; `dir`
-/// must be a folder or absent, in a folder that exists.
+/// its inputs (the map, the manifest, the run's BIAS.json `run_bias`, a
+/// recording's files): a recording named so that `DIR/<name>.csv` is an
+/// input file is an error naming its manifest line. Every output must be a
+/// regular file or absent; `dir` must be a folder or absent, in a folder
+/// that exists.
 pub fn check_outputs(
     dir: &Path,
     map_path: &Path,
     manifest: &Path,
+    run_bias: Option<&Path>,
     entries: &[ManifestEntry],
 ) -> Result<()> {
     use crate::io::guard::{check_output, same_file};
@@ -370,12 +392,12 @@ pub fn check_outputs(
         ("the map".into(), map_path),
         ("the manifest".into(), manifest),
     ];
+    if let Some(bias) = run_bias {
+        inputs.push(("the --mag-bias file".into(), bias));
+    }
     for e in entries {
-        let what = |col: &str| format!("the {col} of '{}' (line {})", e.name, e.line);
-        inputs.push((what("odometry"), e.odometry.as_path()));
-        inputs.push((what("mag"), e.mag.as_path()));
-        if let Some(gt) = &e.ground_truth {
-            inputs.push((what("ground_truth"), gt.as_path()));
+        for (col, path) in e.input_files() {
+            inputs.push((format!("the {col} of '{}' (line {})", e.name, e.line), path));
         }
     }
     let dir_exists = dir.is_dir();

@@ -454,6 +454,17 @@ pub enum MagBias {
 }
 
 impl MagBias {
+    /// The BIAS.json file the correction was read from, if any: an input of
+    /// the command, which no output may overwrite.
+    pub fn source_file(&self) -> Option<&std::path::Path> {
+        match self {
+            MagBias::Given {
+                source: Some(path), ..
+            } => Some(std::path::Path::new(path.as_str())),
+            _ => None,
+        }
+    }
+
     /// Parses the words and numbers of `--mag-bias`: `none`, `auto` or
     /// `bx,by,bz` (µT). `None` when `text` is none of these (it may be the
     /// path of a BIAS.json file: see `io::bias::parse_mag_bias`).

@@ -284,16 +284,18 @@ impl Recording {
                         "the path length under the magnetometer samples",
                     ),
                 };
+                let path = if file == &self.source {
+                    self.path_length()
+                } else {
+                    self.odometry_path
+                };
+                // `+ 0.0` prints a zero path as 0.00, not -0.00.
+                let path = path.max(0.0) + 0.0;
                 Err(Error::input(
                     file,
                     format!(
-                        "recording too short: {whose} is {:.2} m, less than one window ({} m); \
+                        "recording too short: {whose} is {path:.2} m, less than one window ({} m); \
                          use shorter windows",
-                        if file == &self.source {
-                            self.path_length()
-                        } else {
-                            self.odometry_path
-                        },
                         spec.length
                     ),
                 ))

@@ -276,16 +276,15 @@ pub fn check_record_output(
     dir: &Path,
     map_path: &Path,
     manifest: &Path,
+    run_bias: Option<&Path>,
     entries: &[ManifestEntry],
 ) -> Result<()> {
     let out = dir.join(RECORD_FILE);
-    let inputs = [map_path, manifest]
-        .into_iter()
-        .chain(entries.iter().flat_map(|e| {
-            [e.odometry.as_path(), e.mag.as_path()]
-                .into_iter()
-                .chain(e.ground_truth.as_deref())
-        }));
+    let inputs = [map_path, manifest].into_iter().chain(run_bias).chain(
+        entries
+            .iter()
+            .flat_map(|e| e.input_files().map(|(_, path)| path)),
+    );
     for input in inputs {
         if same_file(&out, input) {
             return Err(Error::input(

@@ -348,17 +348,65 @@ fn missing_file_names_the_path() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("mag.csv"));
 }
 
+/// Lines whose fields do not match the header (or TUM's eight) are bad
+/// input naming the line; empty fields past the end (a trailing delimiter
+/// or space) are not.
 #[test]
-fn eval_rejects_a_bad_results_file() {
+fn lines_of_the_wrong_width() {
+    bad_input(
+        odo_of,
+        "0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 0 1 5\n",
+        "odo.tum:2: expected 8 fields",
+    );
+    bad_input(
+        mag_of,
+        "t,mx,my,mz,temp\n0.0,1,2,3,20\n0.01,1,2,3\n",
+        "mag.csv:3: expected 5 fields (t,mx,my,mz,temp), found 4",
+    );
+    bad_input(
+        map_of,
+        "x,y,z,mx,my,mz\n0,0,0,1,2,3\n0,1,0,1,2,3,4\n",
+        "map.csv:3: expected 6 fields",
+    );
+    // Trailing delimiters and spaces still read.
+    let dir = tempfile::tempdir().unwrap();
+    let files = scenario(dir.path());
+    let odo = std::fs::read_to_string(&files.odometry).unwrap();
+    std::fs::write(&files.odometry, odo.replace('\n', " \n")).unwrap();
+    let mag = std::fs::read_to_string(&files.mag).unwrap();
+    std::fs::write(&files.mag, mag.replace('\n', ",\n")).unwrap();
+    let out = dir.path().join("r.csv");
+    let o = locate(&files, &out, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// A metadata line whose λ the nodes contradict (a 0.5 m line over a
+/// 0.1 m lattice) is bad input naming the first node off its lattice, not
+/// a silent run with the wrong step.
+#[test]
+fn metadata_step_that_the_nodes_contradict() {
+    let nodes: String = (0..12)
+        .map(|i| {
+            format!(
+                "{},{},0,20,0,-40\n",
+                0.1 * (i % 4) as f64,
+                0.1 * (i / 4) as f64
+            )
+        })
+        .collect();
+    bad_input(
+        map_of,
+        &format!("# maght-map lambda=0.5\nx,y,z,mx,my,mz\n{nodes}"),
+        "map.csv:4: the metadata line says lambda=0.5, but the nodes lie on a 0.1 m lattice",
+    );
+}
+
+fn eval_with(results: &str) -> std::process::Output {
     let dir = tempfile::tempdir().unwrap();
     let files = scenario(dir.path());
     let res = dir.path().join("r.csv");
-    std::fs::write(
-        &res,
-        "window,t_start,t_end,status,x,y,z,yaw\n0,1,2,maybe,,,,\n",
-    )
-    .unwrap();
-    let o = maght(&[
+    std::fs::write(&res, results).unwrap();
+    maght(&[
         "eval",
         "--results",
         p(&res),
@@ -366,7 +414,17 @@ fn eval_rejects_a_bad_results_file() {
         p(&files.ground_truth),
         "--odometry",
         p(&files.odometry),
-    ]);
+    ])
+}
+
+#[test]
+fn eval_rejects_a_bad_results_file() {
+    let o = eval_with("window,t_start,t_end,status,x,y,z,yaw\n0,1,2,maybe,,,,\n");
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("r.csv:2: field 'status'"));
+    // The contract: every line has every column of the header.
+    let o = eval_with("window,t_start,t_end,status,x,y,z,yaw,score\n0,1,2,none,,,,\n");
+    assert_eq!(o.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("r.csv:2: expected 9 fields"), "{stderr}");
 }

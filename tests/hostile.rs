@@ -382,6 +382,40 @@ fn class2_outputs_that_are_inputs() {
             .unwrap();
             fails(fx.batch(&fx.dir, &[]), &["runs.csv:2", "manifest"], &[])
         }),
+        ("locate --out = --mag-bias BIAS.json", &|fx| {
+            let bias = fx.p("bias.json");
+            std::fs::write(&bias, r#"{"offset": [0.1, 0.2, 0.3]}"#).unwrap();
+            fails(
+                fx.locate(&bias, &["--mag-bias", &s(&bias)]),
+                &["--out", "--mag-bias"],
+                &[],
+            )
+        }),
+        (
+            "batch --mag-bias BIAS.json that a results file would be",
+            &|fx| {
+                let bias = fx.p("r0.csv");
+                std::fs::write(&bias, r#"{"offset": [0.1, 0.2, 0.3]}"#).unwrap();
+                fails(
+                    fx.batch(&fx.dir, &["--mag-bias", &s(&bias)]),
+                    &["r0.csv", "--mag-bias"],
+                    &[],
+                )
+            },
+        ),
+        (
+            "batch row's mag_bias that its results file would be",
+            &|fx| {
+                std::fs::write(fx.p("r1.csv"), r#"{"offset": [0.1, 0.2, 0.3]}"#).unwrap();
+                std::fs::write(
+                    &fx.manifest,
+                    "name,odometry,mag,ground_truth,body_from_mag,mag_bias\n\
+                 r1,odo.tum,mag.csv,gt.tum,,r1.csv\n",
+                )
+                .unwrap();
+                fails(fx.batch(&fx.dir, &[]), &["runs.csv:2", "mag_bias"], &[])
+            },
+        ),
         ("batch name whose results file is an input", &|fx| {
             std::fs::copy(&fx.mag, fx.p("mag2.csv")).unwrap();
             std::fs::write(

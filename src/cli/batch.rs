@@ -107,18 +107,19 @@ pub fn run(args: BatchArgs, ui: &Ui) -> Result<std::process::ExitCode> {
         Some(plan) => plan.entries(&all),
         None => all.clone(),
     };
-    maght::batch::check_outputs(out, map_path, manifest, &entries)?;
+    let run_bias = args.mag_bias.source_file();
+    maght::batch::check_outputs(out, map_path, manifest, run_bias, &entries)?;
     if plan.is_some() {
-        maght::shard::check_record_output(out, map_path, manifest, &entries)?;
+        maght::shard::check_record_output(out, map_path, manifest, run_bias, &entries)?;
     }
     if let Some(mcap_out) = &args.mcap_out {
         let mut inputs = vec![
             ("map", Some(map_path.as_path())),
             ("manifest", Some(manifest.as_path())),
+            ("mag-bias", run_bias),
         ];
         for e in &entries {
-            inputs.push(("manifest's files", Some(e.odometry.as_path())));
-            inputs.push(("manifest's files", Some(e.mag.as_path())));
+            inputs.extend(e.input_files().map(|(_, p)| ("manifest's files", Some(p))));
         }
         super::outputs::check(&inputs, &[("mcap-out", Some(mcap_out.as_path()))])?;
         if mcap_out.starts_with(out) {

@@ -87,6 +87,7 @@ pub fn run(args: LocateArgs, ui: &Ui) -> Result<()> {
             ("mag", args.mag.as_deref()),
             ("bag", args.bag.as_deref()),
             ("confidence-model", args.params.confidence_model.as_deref()),
+            ("mag-bias", args.mag_bias.source_file()),
         ],
         &[
             ("out", Some(&args.out)),

@@ -64,6 +64,7 @@ pub fn read_map(path: &Path) -> Result<MagneticMap> {
         ..MagneticMap::default()
     };
     let mut std = Vec::new();
+    let lines: Vec<u64> = rows.iter().map(|r| r.line).collect();
     for row in rows {
         let v = &row.values;
         map.positions.push(Vector3::new(v[0], v[1], v[2]));
@@ -82,7 +83,38 @@ pub fn read_map(path: &Path) -> Result<MagneticMap> {
     if optional > 0 {
         map.std = Some(std);
     }
+    check_metadata_step(path, &map, &lines)?;
     Ok(map)
+}
+
+/// Checks the metadata line's λ against the nodes: an error when the nodes
+/// lie on an axis-aligned lattice of another step and not on λ's, naming
+/// the first node off λ's lattice. Such a map would be localized with the
+/// wrong step, silently (nothing found, or nonsense). Nodes on no
+/// axis-aligned lattice (a map moved into another frame by a rotation)
+/// cannot contradict it.
+fn check_metadata_step(path: &Path, map: &MagneticMap, lines: &[u64]) -> Result<()> {
+    use crate::map::lattice::{detect_step, off_lattice};
+    let Some(step) = map.meta.lambda else {
+        return Ok(());
+    };
+    let Some(detected) = detect_step(map) else {
+        return Ok(());
+    };
+    let Some(i) = off_lattice(&map.positions, step) else {
+        return Ok(());
+    };
+    let p = map.positions[i];
+    Err(Error::parse(
+        path,
+        lines[i],
+        format!(
+            "the metadata line says lambda={step}, but the nodes lie on a {detected} m \
+             lattice and this one, ({}, {}, {}), is not on a {step} m lattice through the \
+             first node; correct or remove the metadata line",
+            p.x, p.y, p.z
+        ),
+    ))
 }
 
 /// Checks that no two nodes share a position: a lattice has one node per

@@ -143,6 +143,9 @@ pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<Numer
     let mut next =
         |record: &mut csv::StringRecord| reader.read_record(record).map_err(|e| csv_error(path, e));
     let mut optional_present = 0;
+    // The fields every line has: the header's, or the columns of a
+    // headerless format.
+    let mut width: Vec<String> = format.columns.iter().map(|c| c.to_string()).collect();
     if let Some(header) = format.header {
         if !next(&mut record)? {
             return Err(Error::input(path, "empty file (no header line)"));
@@ -161,6 +164,7 @@ pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<Numer
                 ),
             ));
         }
+        width = names.iter().map(|n| n.to_string()).collect();
         // Optional columns are recognised by name, in order, right after the
         // required ones; unknown extra columns are allowed and ignored.
         for (name, want) in names[header.len()..].iter().zip(format.optional) {
@@ -181,18 +185,7 @@ pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<Numer
         if record.len() == 1 && record[0].trim().is_empty() {
             continue;
         }
-        if record.len() < format.columns.len() {
-            return Err(Error::parse(
-                path,
-                line,
-                format!(
-                    "expected {} fields ({}), found {}",
-                    format.columns.len(),
-                    format.columns.join(","),
-                    record.len()
-                ),
-            ));
-        }
+        check_width(path, line, &record, &width)?;
         let mut values = [0.0; MAX_COLUMNS];
         for (i, name) in format
             .columns
@@ -207,6 +200,34 @@ pub(crate) fn read_table(path: &Path, format: &TableFormat) -> Result<(Vec<Numer
         rows.push(NumericRow { line, values });
     }
     Ok((rows, optional_present))
+}
+
+/// Checks that a line has one field per column of `columns` (the header's):
+/// none missing, and none more but empty ones (a trailing delimiter or
+/// space), so that no value is dropped or taken from the wrong column.
+pub(crate) fn check_width(
+    path: &Path,
+    line: u64,
+    record: &csv::StringRecord,
+    columns: &[String],
+) -> Result<()> {
+    let extra = record
+        .iter()
+        .skip(columns.len())
+        .any(|f| !f.trim().is_empty());
+    if record.len() < columns.len() || extra {
+        return Err(Error::parse(
+            path,
+            line,
+            format!(
+                "expected {} fields ({}), found {}",
+                columns.len(),
+                columns.join(","),
+                record.len()
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn csv_error(path: &Path, e: csv::Error) -> Error {

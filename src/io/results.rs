@@ -99,27 +99,19 @@ pub fn write_row(w: &mut dyn Write, r: &WindowResult) -> std::io::Result<()> {
     }
 }
 
-/// Reads a results CSV (extra columns are ignored). Windows must come in
+/// Reads a results CSV (extra columns are ignored, but every line must have
+/// every column of the header, as the contract says). Windows must come in
 /// increasing order, each once (the contract's "one line per window, in
 /// window order"): a repeated row would otherwise be counted twice.
 pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
-    let (_, records) = super::named_records(path, REQUIRED, "file")?;
+    let (names, records) = super::named_records(path, REQUIRED, "file")?;
     let mut rows = Vec::new();
     let mut lines: Vec<u64> = Vec::new();
     for record in records {
         let record = record.map_err(|e| super::record_error(path, e))?;
         let line = record.position().map_or(0, |p| p.line());
-        if record.len() < REQUIRED.len() {
-            return Err(Error::parse(
-                path,
-                line,
-                format!(
-                    "expected at least {} fields, found {}",
-                    REQUIRED.len(),
-                    record.len()
-                ),
-            ));
-        }
+        // The contract: every line has every column of the header.
+        super::check_width(path, line, &record, &names)?;
         let window = record[0].trim().parse::<usize>().map_err(|_| {
             Error::parse(
                 path,

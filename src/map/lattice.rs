@@ -11,6 +11,7 @@
 
 use super::MagneticMap;
 use crate::error::{Error, Result};
+use nalgebra::Vector3;
 
 /// Relative tolerance of a coordinate on the lattice.
 const TOLERANCE: f64 = 1e-4;
@@ -36,7 +37,9 @@ pub fn lattice_step(map: &MagneticMap) -> Option<(f64, StepSource)> {
 /// The lattice step detected from the node positions (see the module
 /// documentation).
 pub fn detect_step(map: &MagneticMap) -> Option<f64> {
-    let first = *map.positions.first()?;
+    if map.positions.is_empty() {
+        return None;
+    }
     // The most common gap (in units of 10⁻⁶ m); ties go to the smaller.
     let gap = |coord: &dyn Fn(usize) -> f64| -> Option<f64> {
         let mut v: Vec<f64> = (0..map.len()).map(coord).collect();
@@ -60,15 +63,20 @@ pub fn detect_step(map: &MagneticMap) -> Option<f64> {
         (Some(a), None) | (None, Some(a)) => a,
         _ => return None,
     };
+    off_lattice(&map.positions, step).is_none().then_some(step)
+}
+
+/// The index of the first position that is not on a lattice of step `step`
+/// through the first position: x and y whole multiples of `step` from it,
+/// z of `step / 2` (within 10⁻⁴ of the unit); `None` when all are.
+pub fn off_lattice(positions: &[Vector3<f64>], step: f64) -> Option<usize> {
+    let first = *positions.first()?;
     let whole = |d: f64, unit: f64| ((d / unit) - (d / unit).round()).abs() <= TOLERANCE;
-    map.positions
-        .iter()
-        .all(|p| {
-            whole(p.x - first.x, step)
-                && whole(p.y - first.y, step)
-                && whole(p.z - first.z, step / 2.0)
-        })
-        .then_some(step)
+    positions.iter().position(|p| {
+        !(whole(p.x - first.x, step)
+            && whole(p.y - first.y, step)
+            && whole(p.z - first.z, step / 2.0))
+    })
 }
 
 /// The λ to localize `map` with: the map's own step, unless `requested`
@@ -120,7 +128,6 @@ fn describe(source: StepSource) -> &'static str {
 mod tests {
     use super::*;
     use crate::map::{MapMeta, bco_lattice};
-    use nalgebra::Vector3;
 
     fn lattice(lambda: f64, origin: Vector3<f64>) -> MagneticMap {
         let nodes = bco_lattice(origin, origin + Vector3::new(3.0, 2.0, 1.0), lambda);
