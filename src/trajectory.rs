@@ -71,6 +71,23 @@ impl Trajectory {
         })
     }
 
+    /// The recorded pose whose timestamp is nearest to `t` (the earlier on a
+    /// tie); `None` outside the span. Poses written at these timestamps
+    /// match another trajectory recorded on the same clock ticks exactly
+    /// (`evo` associates timestamps within 0.01 s by default).
+    pub fn nearest(&self, t: f64) -> Option<StampedPose> {
+        let (t0, t1) = self.span()?;
+        if !(t >= t0 && t <= t1) {
+            return None;
+        }
+        let hi = self.poses.partition_point(|p| p.t <= t);
+        let after = self
+            .poses
+            .get(hi)
+            .filter(|b| b.t - t < t - self.poses[hi - 1].t);
+        Some(*after.unwrap_or(&self.poses[hi - 1]))
+    }
+
     /// Positions interpolated at each of `times` (skipping times outside the span).
     pub fn positions_at(&self, times: &[f64]) -> Vec<(f64, Vector3<f64>)> {
         times
@@ -83,6 +100,31 @@ impl Trajectory {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn nearest_is_the_closest_recorded_pose() {
+        let traj = Trajectory::new(
+            [0.0, 0.1, 0.25]
+                .iter()
+                .map(|&t| StampedPose {
+                    t,
+                    position: Vector3::new(t, 0.0, 0.0),
+                    rotation: UnitQuaternion::identity(),
+                })
+                .collect(),
+        );
+        let at = |t: f64| traj.nearest(t).map(|p| p.t);
+        assert_eq!(at(0.0), Some(0.0));
+        assert_eq!(at(0.04), Some(0.0));
+        assert_eq!(at(0.05), Some(0.0), "a tie goes to the earlier");
+        assert_eq!(at(0.06), Some(0.1));
+        assert_eq!(at(0.2), Some(0.25));
+        assert_eq!(at(0.25), Some(0.25));
+        assert_eq!(at(0.26), None);
+        assert_eq!(at(-0.01), None);
+        assert_eq!(at(f64::NAN), None);
+        assert_eq!(Trajectory::default().nearest(0.0), None);
+    }
 
     #[test]
     fn between_equals_a_linear_filter() {

@@ -540,6 +540,18 @@ fn bad_map_files_exit_2_with_file_and_line() {
     let o = maght(&["align", "--maps", p(&lonely), "--out", p(&out)]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("lonely"));
+    // Maps of two lattice steps: the error says so (not that a --lambda
+    // nobody gave contradicts one).
+    let real = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/kok2024/eight/map.csv");
+    std::fs::copy(&real, lonely.join("0.csv")).unwrap();
+    let o = maght(&["align", "--maps", p(&lonely), "--out", p(&out)]);
+    assert_eq!(o.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("a.csv: its lattice step is 0.5 m, the first map's")
+            && stderr.contains("0.2 m: align needs maps of one lattice step"),
+        "{stderr}"
+    );
     // Both modes at once is a usage error.
     let o = maght(&[
         "align",

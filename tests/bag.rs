@@ -850,6 +850,21 @@ fn bags_maght_cannot_use_are_errors_that_say_what_was_found() {
         );
     }
     assert!(!out.exists(), "a failed run writes nothing");
+    // Nor does a failed import, not even its folder (or the parents it
+    // would have made).
+    let imported = dir.path().join("new").join("run");
+    let o = maght(&[
+        "import",
+        "--bag",
+        p(&talker.join("talker.mcap")),
+        "--out",
+        p(&imported),
+    ]);
+    fails_with(&o, &["no sensor_msgs/msg/MagneticField topic in CDR"]);
+    assert!(
+        !dir.path().join("new").exists(),
+        "a failed import left a folder"
+    );
 }
 
 #[test]

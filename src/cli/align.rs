@@ -232,9 +232,24 @@ fn read_maps(args: &AlignArgs, paths: &[PathBuf], ui: &Ui) -> Result<(Vec<Prepar
         .into_iter()
         .zip(paths)
         .map(|(map, path)| {
-            maght::map::lattice::resolve_step(&map, Some(params.lambda), params.lambda)
-                .and_then(|_| PreparedMap::new(map, params.lambda))
-                .with_context(|| path.display().to_string())
+            // Each map's own step (an explicit --lambda it contradicts is
+            // an error there), which must be the first map's.
+            let (step, _) =
+                maght::map::lattice::resolve_step(&map, args.params.lambda, params.lambda)
+                    .with_context(|| path.display().to_string())?;
+            if (step - params.lambda).abs() > 1e-4 * params.lambda {
+                return Err(maght::Error::input(
+                    path,
+                    format!(
+                        "its lattice step is {step} m, the first map's ({}) {} m: align \
+                         needs maps of one lattice step",
+                        paths[0].display(),
+                        params.lambda
+                    ),
+                )
+                .into());
+            }
+            PreparedMap::new(map, params.lambda).with_context(|| path.display().to_string())
         })
         .collect::<Result<_>>()?;
     Ok((prepared, params))

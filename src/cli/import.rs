@@ -103,9 +103,19 @@ fn import_bag(
     body_from_mag: Option<nalgebra::UnitQuaternion<f64>>,
     ui: &Ui,
 ) -> Result<()> {
+    super::outputs::in_new_folder(out, || import_bag_into(bag, out, topics, body_from_mag, ui))
+}
+
+/// [`import_bag`] once its folder `out` is there.
+fn import_bag_into(
+    bag: &std::path::Path,
+    out: &std::path::Path,
+    topics: &super::bag::BagArgs,
+    body_from_mag: Option<nalgebra::UnitQuaternion<f64>>,
+    ui: &Ui,
+) -> Result<()> {
     let odo_path = out.join("odo.tum");
     let mag_path = out.join("mag.csv");
-    std::fs::create_dir_all(out).map_err(|e| maght::Error::io(out, e))?;
     super::outputs::check(
         &[("bag", Some(bag))],
         &[("out", Some(&odo_path)), ("out", Some(&mag_path))],

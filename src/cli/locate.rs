@@ -38,8 +38,9 @@ pub struct LocateArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Also write found windows as TUM poses in w for evo: the body at the
-    /// window's first sample (maght) or at its last sample (pf, where the
-    /// filter makes its estimate).
+    /// odometry pose nearest to the window's first sample (maght) or to its
+    /// last (pf, where the filter makes its estimate), at that pose's
+    /// timestamp.
     #[arg(long)]
     pub tum_out: Option<PathBuf>,
     /// Also write a ROS 2 bag (MCAP) for Foxglove or RViz: the found poses
@@ -316,8 +317,9 @@ fn write_outputs(
     Ok(())
 }
 
-/// The body poses in `w` at each found window's last sample: `T_wa` applied
-/// to the odometry pose at `t_end`, where the filter's estimate is made.
+/// The body poses in `w` at each found window's last sample, where the
+/// filter's estimate is made: `T_wa` applied to the recorded odometry pose
+/// nearest to `t_end`, at its timestamp (as [`results::found_poses_in_map`]).
 fn poses_at_end(
     results: &[WindowResult],
     odometry: &maght::trajectory::Trajectory,
@@ -326,9 +328,9 @@ fn poses_at_end(
         .iter()
         .filter_map(|r| {
             let map_from_odom = r.pose?;
-            let body = odometry.interpolate(r.t_end)?;
+            let body = odometry.nearest(r.t_end)?;
             Some(StampedPose {
-                t: r.t_end,
+                t: body.t,
                 position: map_from_odom.apply(body.position),
                 rotation: map_from_odom.rotation() * body.rotation,
             })

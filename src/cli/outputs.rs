@@ -16,6 +16,30 @@ pub fn check(inputs: &[(&str, Option<&Path>)], outputs: &[(&str, Option<&Path>)]
     Ok(())
 }
 
+/// Runs `work` with the folder `dir` there: made first (with any missing
+/// parents) when absent, and removed again, with the parents made for it,
+/// when `work` fails, so that a failing command leaves no empty folder
+/// behind. Only empty folders are removed (`std::fs::remove_dir`): `work`
+/// stages its files and writes none when it fails.
+pub fn in_new_folder<T>(dir: &Path, work: impl FnOnce() -> Result<T>) -> Result<T> {
+    // The folders to make, deepest first.
+    let made: Vec<&Path> = dir
+        .ancestors()
+        .take_while(|d| !d.as_os_str().is_empty() && !d.exists())
+        .collect();
+    std::fs::create_dir_all(dir).map_err(|e| maght::Error::io(dir, e))?;
+    let result = work();
+    if result.is_err() {
+        for d in made {
+            // Not empty (someone else's file) or already gone: leave it.
+            if std::fs::remove_dir(d).is_err() {
+                break;
+            }
+        }
+    }
+    result
+}
+
 /// The flags that were given, as `--flag` with their paths.
 fn given<'a>(list: &[(&str, Option<&'a Path>)]) -> Vec<(String, &'a Path)> {
     list.iter()

@@ -265,18 +265,24 @@ impl Calibration {
                 scenes.push(&g.scene);
             }
         }
+        // Only scenes with held-out mapped groups: a scene (or folder) that
+        // was only fitted on has nothing to report here, and its empty rates
+        // would read as recall 0 at precision 1.
         let precision_recall = scenes
             .iter()
-            .map(|&scene| {
+            .filter_map(|&scene| {
                 let gs: Vec<&Group> = groups
                     .iter()
                     .filter(|g| g.held_out && g.scene == scene && !g.unmapped)
                     .collect();
+                if gs.is_empty() {
+                    return None;
+                }
                 let points = thresholds()
                     .step_by(5)
                     .map(|t| rates(&gs, &model, t))
                     .collect();
-                (scene.to_string(), points)
+                Some((scene.to_string(), points))
             })
             .collect();
         Calibration {
@@ -371,5 +377,52 @@ mod tests {
         for b in bins.iter().filter(|b| b.count > 200) {
             assert!((b.predicted - b.observed).abs() < 0.08, "{b:?}");
         }
+    }
+
+    /// The precision–recall table lists only scenes with held-out mapped
+    /// windows: a scene that was only fitted on has no row (it used to read
+    /// recall 0 at precision 1 at every threshold).
+    #[test]
+    fn precision_recall_skips_scenes_that_were_only_fitted() {
+        let labelled: Vec<(Features, bool)> = (0..200)
+            .map(|i| {
+                let f = Features {
+                    relative_inliers: (i % 20) as f64 / 20.0,
+                    coverage: 1.0,
+                    ..Features::default()
+                };
+                (f, i % 20 >= 8)
+            })
+            .collect();
+        let group = |scene: &str, held_out| Group {
+            scene: scene.into(),
+            mode: "normal".into(),
+            unmapped: false,
+            held_out,
+            windows: labelled.len(),
+            inside: labelled.len(),
+            labelled: labelled.clone(),
+        };
+        let goals = Goals {
+            max_unmapped_fp: 0.01,
+            min_precision: 0.95,
+        };
+        let c = Calibration::run(
+            &[
+                group("run1", false),
+                group("run2", false),
+                group("run3", true),
+            ],
+            &goals,
+            1e-3,
+        );
+        let scenes: Vec<&str> = c.precision_recall.iter().map(|(s, _)| s.as_str()).collect();
+        assert_eq!(scenes, ["run3"]);
+        assert!(
+            c.precision_recall[0].1[0].recall > 0.5,
+            "{:?}",
+            c.precision_recall[0].1[0]
+        );
+        assert!(!c.markdown("test").contains("| run1 | 0."));
     }
 }

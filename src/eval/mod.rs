@@ -390,14 +390,16 @@ impl EvalReport {
         line(&mut s, "false positives", self.false_positives.to_string());
         line(&mut s, "recall", format!("{:.4}", self.recall));
         line(&mut s, "precision", format!("{:.4}", self.precision));
-        s.push_str("\nerrors of correct windows   median     mean     rmse      std      max\n");
+        s.push_str(
+            "\nerrors of correct windows   median     mean     rmse      std      min      max\n",
+        );
         for (name, st) in [
             ("translation (m)", &self.translation),
             ("yaw (deg)", &self.yaw_deg),
         ] {
             s.push_str(&format!(
-                "  {name:<26}{:>6.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}\n",
-                st.median, st.mean, st.rmse, st.std, st.max
+                "  {name:<26}{:>6.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}\n",
+                st.median, st.mean, st.rmse, st.std, st.min, st.max
             ));
         }
         s

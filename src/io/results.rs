@@ -174,7 +174,9 @@ pub fn read_results(path: &Path) -> Result<Vec<ResultRow>> {
 }
 
 /// The poses in `w` of the body at each found window's first sample, for
-/// `--tum-out`: `T_wa` applied to the odometry pose at `t_start`.
+/// `--tum-out`: `T_wa` applied to the recorded odometry pose nearest to
+/// `t_start`, at that pose's timestamp (so that `evo` matches them with a
+/// ground truth recorded on the odometry's clock ticks).
 pub fn found_poses_in_map(
     results: &[WindowResult],
     odometry: &crate::trajectory::Trajectory,
@@ -192,9 +194,9 @@ pub fn found_row_poses_in_map(
         .iter()
         .filter_map(|r| {
             let map_from_odom = r.pose?;
-            let body = odometry.interpolate(r.t_start)?;
+            let body = odometry.nearest(r.t_start)?;
             Some(StampedPose {
-                t: r.t_start,
+                t: body.t,
                 position: map_from_odom.apply(body.position),
                 rotation: map_from_odom.rotation() * body.rotation,
             })
