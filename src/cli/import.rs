@@ -103,48 +103,40 @@ fn import_bag(
     body_from_mag: Option<nalgebra::UnitQuaternion<f64>>,
     ui: &Ui,
 ) -> Result<()> {
-    super::outputs::in_new_folder(out, || import_bag_into(bag, out, topics, body_from_mag, ui))
-}
-
-/// [`import_bag`] once its folder `out` is there.
-fn import_bag_into(
-    bag: &std::path::Path,
-    out: &std::path::Path,
-    topics: &super::bag::BagArgs,
-    body_from_mag: Option<nalgebra::UnitQuaternion<f64>>,
-    ui: &Ui,
-) -> Result<()> {
-    let odo_path = out.join("odo.tum");
-    let mag_path = out.join("mag.csv");
-    super::outputs::check(
-        &[("bag", Some(bag))],
-        &[("out", Some(&odo_path)), ("out", Some(&mag_path))],
-    )?;
-    let input = super::bag::read(bag, topics, body_from_mag, ui)?;
-    let mag: Vec<maght::recording::MagSample> = input
-        .mag
-        .iter()
-        .map(|m| maght::recording::MagSample {
-            t: m.t,
-            field: input.body_from_mag * m.field,
-        })
-        .collect();
-    let mut staged = super::outputs::Staged::new();
-    super::outputs::text(&mut staged, &odo_path, |w| {
-        maght::io::tum::write_tum_to(w, &input.odometry.poses)
-    })?;
-    super::outputs::text(&mut staged, &mag_path, |w| {
-        maght::io::mag_csv::write_mag_to(w, &mag)
-    })?;
-    staged.commit()?;
-    ui.info(format!(
-        "wrote {} ({} poses) and {} ({} samples)",
-        odo_path.display(),
-        input.odometry.poses.len(),
-        mag_path.display(),
-        mag.len()
-    ));
-    Ok(())
+    // No folder is left behind when the import fails.
+    super::outputs::in_new_folder(out, || {
+        let odo_path = out.join("odo.tum");
+        let mag_path = out.join("mag.csv");
+        super::outputs::check(
+            &[("bag", Some(bag))],
+            &[("out", Some(&odo_path)), ("out", Some(&mag_path))],
+        )?;
+        let input = super::bag::read(bag, topics, body_from_mag, ui)?;
+        let mag: Vec<maght::recording::MagSample> = input
+            .mag
+            .iter()
+            .map(|m| maght::recording::MagSample {
+                t: m.t,
+                field: input.body_from_mag * m.field,
+            })
+            .collect();
+        let mut staged = super::outputs::Staged::new();
+        super::outputs::text(&mut staged, &odo_path, |w| {
+            maght::io::tum::write_tum_to(w, &input.odometry.poses)
+        })?;
+        super::outputs::text(&mut staged, &mag_path, |w| {
+            maght::io::mag_csv::write_mag_to(w, &mag)
+        })?;
+        staged.commit()?;
+        ui.info(format!(
+            "wrote {} ({} poses) and {} ({} samples)",
+            odo_path.display(),
+            input.odometry.poses.len(),
+            mag_path.display(),
+            mag.len()
+        ));
+        Ok(())
+    })
 }
 
 fn kok2024(args: Kok2024Args, ui: &Ui) -> Result<()> {
