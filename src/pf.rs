@@ -68,7 +68,7 @@ use crate::map::interp::FieldInterpolator;
 use crate::params::Params;
 use crate::recording::{Measurement, Recording, Window};
 use crate::transform::{GravityTransform, wrap_angle};
-use crate::validate::{at_least, fraction, non_negative, positive};
+use crate::validate::{count_within, fraction, non_negative, positive};
 use nalgebra::Vector3;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -165,10 +165,14 @@ impl Default for PfParams {
     }
 }
 
+/// Most particles a filter may run (about 100 MB of state; the paper's
+/// largest is 6 400).
+pub const MAX_PARTICLES: usize = 1_000_000;
+
 impl PfParams {
     /// Checks every parameter's range; the error names the parameter.
     pub fn validate(&self) -> Result<()> {
-        at_least("particles", self.particles, 2)?;
+        count_within("particles", self.particles, 2, MAX_PARTICLES)?;
         positive("sigma", self.sigma)?;
         positive("floor", self.floor)?;
         positive("update_step", self.update_step)?;

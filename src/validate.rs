@@ -66,6 +66,19 @@ pub fn at_least(field: &str, n: usize, min: usize) -> Result<()> {
     }
 }
 
+/// A count `n` is between `min` and `max`: a bound on work and memory
+/// that gives the number instead of an allocation failure.
+pub fn count_within(field: &str, n: usize, min: usize, max: usize) -> Result<()> {
+    if (min..=max).contains(&n) {
+        Ok(())
+    } else {
+        Err(Error::param(
+            field,
+            format!("must be between {min} and {max}, got {n}"),
+        ))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

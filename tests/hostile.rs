@@ -318,6 +318,52 @@ fn class1_panics_and_aborts() {
                 &[fx.p("a.json")],
             )
         }),
+        ("pf particles 2^64 - 1", &|fx| {
+            fails(
+                fx.locate(
+                    &fx.p("r.csv"),
+                    &["--method", "pf", "--particles", "18446744073709551615"],
+                ),
+                &["--particles", "1000000"],
+                &[fx.p("r.csv")],
+            )
+        }),
+        ("bench windows 2^64 - 1", &|fx| {
+            fails(
+                args(&[
+                    "bench",
+                    "--backend",
+                    "cpu",
+                    "--nodes",
+                    "1000",
+                    "--windows",
+                    "18446744073709551615",
+                ]),
+                &["--windows", "10000000"],
+                &[fx.p("r.csv")],
+            )
+        }),
+        ("map build max-distance 1e4", &|fx| {
+            fails(
+                fx.map_build(&fx.p("m.csv"), &["--max-distance", "1e4"]),
+                &["--max-distance", "lattice columns"],
+                &[fx.p("m.csv")],
+            )
+        }),
+        ("map build height-band 1e9", &|fx| {
+            fails(
+                fx.map_build(&fx.p("m.csv"), &["--height-band", "1e9"]),
+                &["--height-band", "nodes per lattice column"],
+                &[fx.p("m.csv")],
+            )
+        }),
+        ("map build l2 1e-9", &|fx| {
+            fails(
+                fx.map_build(&fx.p("m.csv"), &["--l2", "1e-9"]),
+                &["--l2", "length scale"],
+                &[fx.p("m.csv")],
+            )
+        }),
         ("jobs 100000", &|fx| {
             fails(
                 fx.locate(&fx.p("r.csv"), &["--jobs", "100000"]),

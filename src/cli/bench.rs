@@ -56,9 +56,25 @@ pub struct BenchArgs {
     pub params: ParamArgs,
 }
 
+/// Largest map `bench` builds (nodes): ten times the largest measured.
+const MAX_NODES: usize = 10_000_000;
+
+/// Largest batch `bench` times (windows): ten times the largest measured.
+const MAX_WINDOWS: usize = 10_000_000;
+
 /// Runs `maght bench`.
 pub fn run(args: BenchArgs, ui: &Ui) -> Result<()> {
     let params = args.params.params()?;
+    // Bounded before any work: a size that would not fit in memory is an
+    // error giving the number, not an allocation failure.
+    for &n in &args.nodes {
+        maght::validate::count_within("nodes", n, 1, MAX_NODES)?;
+    }
+    for &w in &args.windows {
+        maght::validate::count_within("windows", w, 1, MAX_WINDOWS)?;
+    }
+    maght::validate::count_within("distinct", args.distinct, 1, MAX_WINDOWS)?;
+    maght::validate::positive("budget", args.budget)?;
     let mut all: Vec<Measurement> = Vec::new();
     let gpu_ctx = if args.backend != Which::Cpu {
         match maght::gpu::Gpu::new() {

@@ -183,6 +183,9 @@ pub fn run(args: MapArgs, ui: &Ui) -> Result<()> {
     }
 }
 
+/// Shortest given length scale, in lattice steps.
+const MIN_L_OVER_LAMBDA: f64 = 0.25;
+
 fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
     set_jobs(args.jobs)?;
     super::outputs::check(
@@ -204,6 +207,24 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
     params
         .validate()
         .map_err(|e| super::common::flags(e, &[("core", "domain")]))?;
+    // A given length scale far below the lattice step asks for tiles
+    // smaller than a lattice cell, each a dense solve of up to
+    // MAX_AUTO_BASIS functions (hours), for a map that cannot hold such a
+    // field anyway. (A fitted l is bounded by the fit's own basis.)
+    if let Some(l2) = args.gp.l2
+        && l2.sqrt() < MIN_L_OVER_LAMBDA * args.lambda
+    {
+        return Err(maght::Error::param(
+            "l2",
+            format!(
+                "{l2} gives a length scale of {:.4} m, below {MIN_L_OVER_LAMBDA} of the lattice \
+                 step {} m: the lattice cannot hold a field that varies so fast",
+                l2.sqrt(),
+                args.lambda
+            ),
+        )
+        .into());
+    }
     let poses = tum::read_tum(&args.poses)?;
     let mag = mag_csv::read_mag(&args.mag)?;
     let body_from_mag = args.body_from_mag.unwrap_or_else(UnitQuaternion::identity);

@@ -160,6 +160,11 @@ pub const REACH_TIMES_L: f64 = 3.0;
 /// degrees of freedom).
 pub const OMEGA_TIMES_L: f64 = 3.5;
 
+/// Most tiles one map may solve (the simulated corridor's 168 k samples
+/// and fitted l of 0.36 m make 4 289): each is a dense solve of hundreds
+/// of basis functions.
+const MAX_TILES: usize = 200_000;
+
 /// Largest number of lattice nodes one tile may predict (about 800 MB of
 /// intermediate results): guards against a `lambda` far too fine for the tiles.
 const MAX_NODES_PER_TILE: f64 = 1e7;
@@ -557,6 +562,22 @@ pub fn build_map(
     params.validate()?;
     let tiling = Tiling::new(params);
     let tiles = tiling.assign(samples)?;
+    if tiles.len() > MAX_TILES {
+        return Err(Error::param(
+            if params.core.is_some() {
+                "domain"
+            } else {
+                "l2"
+            },
+            format!(
+                "tiles of {:?} m cut the survey into {} tiles (at most {MAX_TILES}): a \
+                 length scale of {:.3} m is far too short for this survey",
+                params.core().as_slice(),
+                tiles.len(),
+                params.hyper.length_scale()
+            ),
+        ));
+    }
     let nodes = covered_nodes(samples, params)?;
     let blocks = tiling.nodes_per_tile(&nodes, &tiles);
     if let Some(n) = blocks

@@ -224,11 +224,22 @@ impl Basis {
             while e1 + (k[1] * n2 as f64).powi(2) <= c2 {
                 let e2 = e1 + (k[1] * n2 as f64).powi(2);
                 // n3 from 1 to the largest with e2 + (k3 n3)² ≤ ω².
-                count += ((c2 - e2).sqrt() / k[2]).floor() as usize;
+                let n3 = ((c2 - e2).sqrt() / k[2]).floor() as usize;
+                // The count falls with n2 (and with n1): once a pair has
+                // no n3, no later one has, so stop there instead of
+                // visiting millions of empty pairs (a short l on a thin
+                // box).
+                if n3 == 0 {
+                    break;
+                }
+                count += n3;
                 if count >= limit {
                     return limit;
                 }
                 n2 += 1;
+            }
+            if n2 == 1 {
+                break;
             }
             n1 += 1;
         }

@@ -66,6 +66,11 @@ pub const DEFAULT_CUTOFF: f64 = 3.0;
 /// a `lambda` far too fine for the survey's extent.
 const MAX_CANDIDATES: usize = 200_000_000;
 
+/// Most lattice columns [`Support::candidates`] looks at, summed over the
+/// samples (about a minute's work): a reach far beyond the lattice step
+/// for a large survey is an error giving the number, not an hour's loop.
+const MAX_COLUMN_VISITS: f64 = 2e9;
+
 /// Parameters of the kernel-regression map.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct KernelParams {
@@ -301,6 +306,36 @@ impl Support {
     pub fn candidates(&self) -> Result<Vec<Vector3<f64>>> {
         let (lambda, reach, band) = (self.lambda, self.reach, self.band);
         let eps = 1e-9 * lambda;
+        // Bounded before the loops (in f64, which no reach overflows): the
+        // columns looked at around every sample, and the nodes per column.
+        let per_sample = (2.0 * reach / lambda + 1.0).powi(2);
+        if per_sample * self.points.len() as f64 > MAX_COLUMN_VISITS {
+            return Err(Error::param(
+                "max_distance",
+                format!(
+                    "{reach} m is too large for the lattice step {lambda} m: about \
+                     {per_sample:.0} lattice columns around each of the {} samples \
+                     (at most {MAX_COLUMN_VISITS:.0} in all)",
+                    self.points.len()
+                ),
+            ));
+        }
+        let (zlo, zhi) = self
+            .points
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p.z), hi.max(p.z))
+            });
+        let per_column = (zhi - zlo + 2.0 * band) / lambda + 2.0;
+        if per_column > MAX_CANDIDATES as f64 {
+            return Err(Error::param(
+                "height_band",
+                format!(
+                    "{band} m is too large for the lattice step {lambda} m: about \
+                     {per_column:.0} nodes per lattice column (at most {MAX_CANDIDATES})"
+                ),
+            ));
+        }
         let mut columns: BTreeMap<(i64, i64), (f64, f64)> = BTreeMap::new();
         for p in &self.points {
             let i0 = ((p.x - reach) / lambda).ceil() as i64;
@@ -326,6 +361,10 @@ impl Support {
             let shift = if (i + j).rem_euclid(2) == 1 { 0.5 } else { 0.0 };
             let k0 = ((zlo - band - eps) / lambda - shift).ceil() as i64;
             let k1 = ((zhi + band + eps) / lambda - shift).floor() as i64;
+            // Checked before the nodes are made, not after.
+            if candidates.len() as f64 + (k1 as f64 - k0 as f64 + 1.0) > MAX_CANDIDATES as f64 {
+                return Err(too_many(lambda));
+            }
             for k in k0..=k1 {
                 candidates.push(Vector3::new(i as f64, j as f64, k as f64 + shift) * lambda);
             }
