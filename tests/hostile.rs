@@ -364,6 +364,37 @@ fn class1_panics_and_aborts() {
                 &[fx.p("m.csv")],
             )
         }),
+        (
+            "map build lambda 1e9 (nodes beyond what maght reads)",
+            &|fx| {
+                fails(
+                    fx.map_build(&fx.p("m.csv"), &["--method", "kernel", "--lambda", "1e9"]),
+                    &["m.csv", "not written", "position"],
+                    &[fx.p("m.csv")],
+                )
+            },
+        ),
+        (
+            "simulate sensor-noise 1e9 (a recording maght would refuse)",
+            &|fx| {
+                let out = fx.p("sim");
+                fails(
+                    args(&[
+                        "simulate",
+                        "--scene",
+                        "lab",
+                        "--duration",
+                        "20",
+                        "--sensor-noise",
+                        "1e9",
+                        "--out",
+                        &s(&out),
+                    ]),
+                    &["mag.csv", "not written"],
+                    &[out],
+                )
+            },
+        ),
         ("jobs 100000", &|fx| {
             fails(
                 fx.locate(&fx.p("r.csv"), &["--jobs", "100000"]),

@@ -45,7 +45,6 @@ pub struct DatasetFiles {
 /// with a survey, `dir/mapping/gt.tum` and `dir/mapping/mag.csv` (each
 /// atomically), creating the folders as needed.
 pub fn write_dataset(dir: &Path, data: &Dataset) -> Result<DatasetFiles> {
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let files = DatasetFiles {
         map: dir.join("map.csv"),
         odometry: dir.join("odo.tum"),
@@ -55,6 +54,16 @@ pub fn write_dataset(dir: &Path, data: &Dataset) -> Result<DatasetFiles> {
             .mapping
             .map(|_| (dir.join("mapping/gt.tum"), dir.join("mapping/mag.csv"))),
     };
+    // Every file readable back, or none written (not even the folder).
+    map_csv::check_writable(&files.map, data.map)?;
+    tum::check_writable(&files.odometry, &data.odometry.poses)?;
+    mag_csv::check_writable(&files.mag, data.mag)?;
+    tum::check_writable(&files.ground_truth, &data.ground_truth.poses)?;
+    if let (Some((poses, mag)), Some((gt_path, mag_path))) = (data.mapping, &files.mapping) {
+        tum::check_writable(gt_path, &poses.poses)?;
+        mag_csv::check_writable(mag_path, mag)?;
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     map_csv::write_map(&files.map, data.map)?;
     tum::write_tum(&files.odometry, &data.odometry.poses)?;
     mag_csv::write_mag(&files.mag, data.mag)?;

@@ -46,7 +46,20 @@ pub fn read_mag(path: &Path) -> Result<Vec<MagSample>> {
 
 /// Writes a magnetometer CSV atomically.
 pub fn write_mag(path: &Path, samples: &[MagSample]) -> Result<()> {
+    check_writable(path, samples)?;
     super::write_atomic(path, |w| write_mag_to(w, samples).map_err(write_err(path)))
+}
+
+/// Whether `samples` can be written to `path` and read back: fields within
+/// the reader's limit ([`super::check_writable`]).
+pub(crate) fn check_writable(path: &Path, samples: &[MagSample]) -> Result<()> {
+    let fields = samples.iter().enumerate();
+    super::check_writable(
+        path,
+        fields.map(|(i, s)| ("field", i, &s.field)),
+        super::MAX_FIELD,
+        "µT",
+    )
 }
 
 /// Writes the magnetometer CSV (header and samples) to any writer.

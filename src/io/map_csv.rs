@@ -142,7 +142,27 @@ fn check_distinct_nodes(path: &Path, rows: &[super::NumericRow]) -> Result<()> {
 
 /// Writes a map CSV atomically (with the `std` column when the map has one).
 pub fn write_map(path: &Path, map: &MagneticMap) -> Result<()> {
+    check_writable(path, map)?;
     super::write_atomic(path, |w| write_map_to(w, map).map_err(write_err(path)))
+}
+
+/// Whether `map` can be written to `path` and read back: positions and
+/// fields within the reader's limits ([`super::check_writable`]).
+pub(crate) fn check_writable(path: &Path, map: &MagneticMap) -> Result<()> {
+    let positions = map.positions.iter().enumerate();
+    super::check_writable(
+        path,
+        positions.map(|(i, p)| ("position", i, p)),
+        super::MAX_COORDINATE,
+        "m",
+    )?;
+    let fields = map.fields.iter().enumerate();
+    super::check_writable(
+        path,
+        fields.map(|(i, f)| ("field", i, f)),
+        super::MAX_FIELD,
+        "µT",
+    )
 }
 
 /// The metadata of the `#` lines before the header (empty without one).

@@ -279,6 +279,33 @@ pub const MAX_COORDINATE: f64 = 1e6;
 /// below this.
 pub const MAX_FIELD: f64 = 1e4;
 
+/// Refuses to write `path` when one of `values` (what it is, its item's
+/// index, the three components) is not finite or lies beyond `limit`: maght
+/// would refuse to read such a file back (see [`check_magnitude`]), so an
+/// absurd parameter is reported here, before anything is written, rather
+/// than by the next command.
+pub(crate) fn check_writable<'a>(
+    path: &Path,
+    values: impl IntoIterator<Item = (&'a str, usize, &'a nalgebra::Vector3<f64>)>,
+    limit: f64,
+    unit: &str,
+) -> Result<()> {
+    for (what, i, v) in values {
+        if v.iter().any(|c| !c.is_finite() || c.abs() > limit) {
+            return Err(Error::input(
+                path,
+                format!(
+                    "not written: the {what} of item {i} is ({}, {}, {}) {unit}, beyond the \
+                     ±{limit:e} {unit} that maght reads back (the parameters that made it are \
+                     out of any physical range)",
+                    v.x, v.y, v.z
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Checks that the values of `columns` (indices into each row, with their
 /// names) lie within ±`limit`; the error names the file, the line and the
 /// field.

@@ -58,7 +58,20 @@ pub fn read_tum(path: &Path) -> Result<Trajectory> {
 
 /// Writes a TUM trajectory atomically.
 pub fn write_tum(path: &Path, poses: &[StampedPose]) -> Result<()> {
+    check_writable(path, poses)?;
     super::write_atomic(path, |w| write_tum_to(w, poses).map_err(write_err(path)))
+}
+
+/// Whether `poses` can be written to `path` and read back: positions within
+/// the reader's limit ([`super::check_writable`]).
+pub(crate) fn check_writable(path: &Path, poses: &[StampedPose]) -> Result<()> {
+    let positions = poses.iter().enumerate();
+    super::check_writable(
+        path,
+        positions.map(|(i, p)| ("position", i, &p.position)),
+        super::MAX_COORDINATE,
+        "m",
+    )
 }
 
 /// Writes TUM lines to any writer (no header: `evo` expects bare lines).
