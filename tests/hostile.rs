@@ -395,6 +395,24 @@ fn class1_panics_and_aborts() {
                 )
             },
         ),
+        ("calibrate ridge inf (a NaN model)", &|fx| {
+            let out = fx.p("cal");
+            fails(
+                args(&[
+                    "calibrate",
+                    "--scene",
+                    "lab",
+                    "--duration",
+                    "20",
+                    "--ridge",
+                    "inf",
+                    "--out",
+                    &s(&out),
+                ]),
+                &["--ridge"],
+                &[out],
+            )
+        }),
         ("jobs 100000", &|fx| {
             fails(
                 fx.locate(&fx.p("r.csv"), &["--jobs", "100000"]),

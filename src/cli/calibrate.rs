@@ -108,6 +108,11 @@ fn mode_name(mode: Mode) -> String {
 pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
     set_jobs(args.jobs)?;
     let params = args.params.params()?;
+    // Bad goals fail before any work (NaN, negative or infinite values
+    // would otherwise give a zero or NaN model without a word).
+    maght::validate::fraction("max_unmapped_fp", args.max_unmapped_fp)?;
+    maght::validate::fraction("min_precision", args.min_precision)?;
+    maght::validate::non_negative("ridge", args.ridge)?;
     let mut groups: Vec<Labels> = Vec::new();
     let mut add =
         |name: String, mode: &str, unmapped: bool, held_out: bool, l: LabelledRecording| {
@@ -219,19 +224,26 @@ pub fn run(args: CalibrateArgs, ui: &Ui) -> Result<()> {
         }
     }
     let all: Vec<Group> = groups.iter().map(|g| g.group.clone()).collect();
+    let fitted: usize = all
+        .iter()
+        .filter(|g| !g.held_out)
+        .map(|g| g.labelled.len())
+        .sum();
+    if fitted == 0 {
+        return Err(maght::Error::param(
+            "seeds",
+            "no fitted window had a cluster: there is nothing to fit the confidence model \
+             to (longer recordings, mapped modes or more seeds)",
+        )
+        .into());
+    }
     let goals = Goals {
         max_unmapped_fp: args.max_unmapped_fp,
         min_precision: args.min_precision,
     };
     let calibration = Calibration::run(&all, &goals, args.ridge);
     let (model, threshold) = (calibration.model, calibration.min_confidence);
-    ui.info(format!(
-        "fitted on {} windows: {model:?}",
-        all.iter()
-            .filter(|g| !g.held_out)
-            .map(|g| g.labelled.len())
-            .sum::<usize>()
-    ));
+    ui.info(format!("fitted on {fitted} windows: {model:?}"));
     ui.info(format!("operating point: min-confidence {threshold:.2}"));
 
     std::fs::create_dir_all(&args.out)?;
