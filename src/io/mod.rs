@@ -211,18 +211,16 @@ pub(crate) fn check_width(
     record: &csv::StringRecord,
     columns: &[String],
 ) -> Result<()> {
-    let extra = record
-        .iter()
-        .skip(columns.len())
-        .any(|f| !f.trim().is_empty());
-    if record.len() < columns.len() || extra {
+    // A trailing delimiter on the header names no column.
+    let named = columns.len() - columns.iter().rev().take_while(|c| c.is_empty()).count();
+    let extra = record.iter().skip(named).any(|f| !f.trim().is_empty());
+    if record.len() < named || extra {
         return Err(Error::parse(
             path,
             line,
             format!(
-                "expected {} fields ({}), found {}",
-                columns.len(),
-                columns.join(","),
+                "expected {named} fields ({}), found {}",
+                columns[..named].join(","),
                 record.len()
             ),
         ));
