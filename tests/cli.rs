@@ -377,7 +377,11 @@ fn lines_of_the_wrong_width() {
     std::fs::write(&files.mag, mag.replace('\n', ",\n")).unwrap();
     // A header with a trailing delimiter over lines without one.
     let map = std::fs::read_to_string(&files.map).unwrap();
-    std::fs::write(&files.map, map.replacen("x,y,z,mx,my,mz", "x,y,z,mx,my,mz,", 1)).unwrap();
+    std::fs::write(
+        &files.map,
+        map.replacen("x,y,z,mx,my,mz", "x,y,z,mx,my,mz,", 1),
+    )
+    .unwrap();
     let out = dir.path().join("r.csv");
     let o = locate(&files, &out, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

@@ -55,7 +55,7 @@ pub struct BuildArgs {
     #[arg(long)]
     pub max_std: Option<f64>,
     /// Predict only nodes within this horizontal distance of a survey sample
-    /// (m) [default: the larger of 1.5 λ and 3 l].
+    /// (m) [default: GP the larger of 1.5 λ and 3 l; kernel 1.5 × bandwidth].
     #[arg(long)]
     pub max_distance: Option<f64>,
     /// ... and within this vertical distance of that sample (m): a survey at
@@ -256,7 +256,16 @@ fn build(args: BuildArgs, ui: &Ui) -> Result<()> {
         start.elapsed().as_secs_f64()
     ));
     if args.method.method == super::map_kernel::Method::Kernel {
-        return super::map_kernel::build(&args.method, args.lambda, samples, &args.out, ui, start);
+        return super::map_kernel::build(
+            &args.method,
+            args.lambda,
+            args.max_distance,
+            args.height_band,
+            samples,
+            &args.out,
+            ui,
+            start,
+        );
     }
     let fit = args.fit.fit || !(args.fit.no_fit || args.gp.any_given());
     let mut fit_note = "none";

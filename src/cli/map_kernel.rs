@@ -31,20 +31,18 @@ pub struct KernelArgs {
     /// Kernel: Gaussian bandwidth h (m) [default: = lambda].
     #[arg(long)]
     pub bandwidth: Option<f64>,
-    /// Kernel: largest horizontal distance from a node to a sample (m)
-    /// [default: 1.5 × bandwidth].
-    #[arg(long)]
-    pub max_distance: Option<f64>,
-    /// Kernel: largest vertical distance from a node to that sample (m)
-    /// [default: lambda / 2].
-    #[arg(long)]
-    pub height_band: Option<f64>,
 }
 
-/// Builds and writes the kernel map of `samples` (in `w`).
+/// Builds and writes the kernel map of `samples` (in `w`), its nodes within
+/// `max_distance` (default 1.5 × bandwidth) horizontally and `height_band`
+/// (default λ/2) vertically of a sample: `map build`'s own flags of those
+/// names, which both methods honour.
+#[allow(clippy::too_many_arguments)]
 pub fn build(
     args: &KernelArgs,
     lambda: f64,
+    max_distance: Option<f64>,
+    height_band: Option<f64>,
     samples: &[PlacedSample],
     out: &Path,
     ui: &Ui,
@@ -52,8 +50,8 @@ pub fn build(
 ) -> Result<()> {
     let params = KernelParams {
         bandwidth: args.bandwidth,
-        max_distance: args.max_distance,
-        height_band: args.height_band,
+        max_distance,
+        height_band,
         ..KernelParams::new(lambda)
     };
     params.validate()?;
