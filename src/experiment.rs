@@ -199,7 +199,8 @@ pub fn localize(
         params.lambda,
         Path::new("simulated query"),
     )?;
-    let n = recording.window_count(&params.windows());
+    // No window (a length beyond the walk) is a result; millions are not.
+    let n = recording.bounded_window_count(&params.windows())?;
     match method {
         Method::Maght | Method::MaghtPlain => {
             // The paper's method keeps every cluster.

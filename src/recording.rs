@@ -300,6 +300,15 @@ impl Recording {
                     ),
                 ))
             }
+            _ => self.bounded_window_count(spec),
+        }
+    }
+
+    /// Like [`Recording::window_count`], but more than [`MAX_WINDOWS`]
+    /// windows (a stride far too small for the path) is an error naming
+    /// `--stride`; none is not.
+    pub fn bounded_window_count(&self, spec: &WindowSpec) -> Result<usize> {
+        match self.window_count(spec) {
             n if n > MAX_WINDOWS => Err(Error::param(
                 "stride",
                 format!(

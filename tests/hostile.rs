@@ -395,6 +395,28 @@ fn class1_panics_and_aborts() {
                 )
             },
         ),
+        ("campaign stride 1e-9", &|fx| {
+            let out = fx.p("camp");
+            fails(
+                args(&[
+                    "campaign",
+                    "--scene",
+                    "lab",
+                    "--duration",
+                    "20",
+                    "--lengths",
+                    "3",
+                    "--methods",
+                    "maght",
+                    "--stride",
+                    "1e-9",
+                    "--out",
+                    &s(&out),
+                ]),
+                &["--stride", "10000000"],
+                &[out],
+            )
+        }),
         ("calibrate ridge inf (a NaN model)", &|fx| {
             let out = fx.p("cal");
             fails(
