@@ -58,3 +58,19 @@ fn short_demo_runs_and_localizes() {
     // experiment's business, not this test's).
     assert!(row("atrium, pf1600")["windows"].as_u64().unwrap() > 50);
 }
+
+/// A walk too short for one window is an error of `--duration`, and the
+/// demo then writes nothing (not even its folder).
+#[test]
+fn a_demo_too_short_for_a_window_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let o = Command::new(env!("CARGO_BIN_EXE_maght"))
+        .args(["demo", "--duration", "3", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--duration"), "{stderr}");
+    assert!(!out.exists(), "the demo left {}", out.display());
+}

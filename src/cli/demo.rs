@@ -49,7 +49,6 @@ struct Row {
 pub fn run(args: DemoArgs, ui: &Ui) -> Result<()> {
     let start = Instant::now();
     let params = Params::default();
-    std::fs::create_dir_all(&args.out)?;
     let trial = Trial {
         scene: SceneKind::Corridor,
         seed: args.seed,
@@ -63,6 +62,32 @@ pub fn run(args: DemoArgs, ui: &Ui) -> Result<()> {
         args.duration
     ));
     let sim = trial.simulate()?;
+    // A walk too short for one window is an error of --duration, found
+    // before any file is written.
+    let recording = Recording::new(
+        &sim.query.odometry,
+        &sim.query.mag,
+        &UnitQuaternion::identity(),
+        params.lambda,
+        Path::new("simulated query"),
+    )?;
+    let n = match recording.require_windows(&params.windows()) {
+        Ok(n) => n,
+        Err(maght::Error::Input { .. }) => {
+            return Err(maght::Error::param(
+                "duration",
+                format!(
+                    "{} s walks {:.1} m, less than one {} m window: give a longer walk",
+                    args.duration,
+                    recording.path_length(),
+                    params.length
+                ),
+            )
+            .into());
+        }
+        Err(e) => return Err(e.into()),
+    };
+    std::fs::create_dir_all(&args.out)?;
     let data = args.out.join("corridor");
     sim.write(&data)?;
     ui.info(format!(
@@ -75,14 +100,6 @@ pub fn run(args: DemoArgs, ui: &Ui) -> Result<()> {
     // MagHT on the chosen backend, timed as a batch (throughput).
     let localizer = Localizer::new(&sim.map, &params)?;
     let backend = open_backend(args.backend, &localizer, ui)?;
-    let recording = Recording::new(
-        &sim.query.odometry,
-        &sim.query.mag,
-        &UnitQuaternion::identity(),
-        params.lambda,
-        Path::new("simulated query"),
-    )?;
-    let n = recording.require_windows(&params.windows())?;
     let t = Instant::now();
     let found = backend.localizer.locate_recording(&recording)?;
     let batch_s = t.elapsed().as_secs_f64();
