@@ -192,13 +192,7 @@ pub fn localize(
     params: &Params,
 ) -> Result<(Vec<WindowResult>, f64)> {
     let params = &params_for_map(&sim.map, params)?;
-    let recording = Recording::new(
-        &sim.query.odometry,
-        &sim.query.mag,
-        &UnitQuaternion::identity(),
-        params.lambda,
-        Path::new("simulated query"),
-    )?;
+    let recording = sim.query_recording(params.lambda)?;
     // No window (a length beyond the walk) is a result; millions are not.
     let n = recording.bounded_window_count(&params.windows())?;
     match method {

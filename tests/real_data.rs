@@ -200,56 +200,38 @@ fn import_reproduces_the_committed_files_byte_for_byte() {
 fn map_build_kernel_rebuilds_the_committed_map() {
     let dir = tempfile::tempdir().unwrap();
     let committed = data().join("eight");
+    let (poses, mag) = (
+        committed.join("mapping/gt.tum"),
+        committed.join("mapping/mag.csv"),
+    );
+    let build = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["map", "build", "--method", "kernel"];
+        args.extend(["--poses", p(&poses), "--mag", p(&mag), "--lambda", "0.2"]);
+        args.extend(extra);
+        args.extend(["--out", p(out)]);
+        let o = maght(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(out).unwrap()
+    };
     let out = dir.path().join("map.csv");
-    let o = maght(&[
-        "map",
-        "build",
-        "--method",
-        "kernel",
-        "--poses",
-        p(&committed.join("mapping/gt.tum")),
-        "--mag",
-        p(&committed.join("mapping/mag.csv")),
-        "--lambda",
-        "0.2",
-        "--out",
-        p(&out),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(std::fs::read(&out).unwrap() == std::fs::read(committed.join("map.csv")).unwrap());
+    let text = build(&out, &[]);
+    assert!(text.as_bytes() == std::fs::read(committed.join("map.csv")).unwrap());
     // `map build`'s --max-distance and --height-band reach the kernel
     // method too (they were taken by the GP's flags of the same names and
     // silently ignored).
-    let wide = dir.path().join("wide.csv");
-    let o = maght(&[
-        "map",
-        "build",
-        "--method",
-        "kernel",
-        "--poses",
-        p(&committed.join("mapping/gt.tum")),
-        "--mag",
-        p(&committed.join("mapping/mag.csv")),
-        "--lambda",
-        "0.2",
-        "--max-distance",
-        "0.6",
-        "--height-band",
-        "0.3",
-        "--out",
-        p(&wide),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let text = std::fs::read_to_string(&wide).unwrap();
+    let wide = build(
+        &dir.path().join("wide.csv"),
+        &["--max-distance", "0.6", "--height-band", "0.3"],
+    );
     assert!(
-        text.starts_with(
+        wide.starts_with(
             "# maght-map lambda=0.2 builder=kernel bandwidth=0.2 max_distance=0.6 height_band=0.3"
         ),
         "{}",
-        text.lines().next().unwrap_or("")
+        wide.lines().next().unwrap_or("")
     );
     let nodes = |t: &str| t.lines().filter(|l| !l.starts_with('#')).count();
-    assert!(nodes(&text) > 2 * nodes(&std::fs::read_to_string(&out).unwrap()));
+    assert!(nodes(&wide) > 2 * nodes(&text));
 }
 
 #[test]

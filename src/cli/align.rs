@@ -237,7 +237,7 @@ fn read_maps(args: &AlignArgs, paths: &[PathBuf], ui: &Ui) -> Result<(Vec<Prepar
             let (step, _) =
                 maght::map::lattice::resolve_step(&map, args.params.lambda, params.lambda)
                     .with_context(|| path.display().to_string())?;
-            if (step - params.lambda).abs() > 1e-4 * params.lambda {
+            if !maght::map::lattice::same_step(step, params.lambda) {
                 return Err(maght::Error::input(
                     path,
                     format!(

@@ -6,11 +6,9 @@ use clap::Args;
 use maght::experiment::{Method, Trial, localize, score};
 use maght::io::{results, tum};
 use maght::plot::{TopView, cdf_chart, top_view};
-use maght::recording::Recording;
 use maght::sim::scene::{Mode, SceneKind};
 use maght::{Backend, Localizer, Params};
-use nalgebra::UnitQuaternion;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 /// Arguments of `maght demo`.
@@ -64,13 +62,7 @@ pub fn run(args: DemoArgs, ui: &Ui) -> Result<()> {
     let sim = trial.simulate()?;
     // A walk too short for one window is an error of --duration, found
     // before any file is written.
-    let recording = Recording::new(
-        &sim.query.odometry,
-        &sim.query.mag,
-        &UnitQuaternion::identity(),
-        params.lambda,
-        Path::new("simulated query"),
-    )?;
+    let recording = sim.query_recording(params.lambda)?;
     let n = match recording.require_windows(&params.windows()) {
         Ok(n) => n,
         Err(maght::Error::Input { .. }) => {

@@ -64,8 +64,7 @@ pub fn read_map(path: &Path) -> Result<MagneticMap> {
         ..MagneticMap::default()
     };
     let mut std = Vec::new();
-    let lines: Vec<u64> = rows.iter().map(|r| r.line).collect();
-    for row in rows {
+    for row in &rows {
         let v = &row.values;
         map.positions.push(Vector3::new(v[0], v[1], v[2]));
         map.fields.push(Vector3::new(v[3], v[4], v[5]));
@@ -83,7 +82,7 @@ pub fn read_map(path: &Path) -> Result<MagneticMap> {
     if optional > 0 {
         map.std = Some(std);
     }
-    check_metadata_step(path, &map, &lines)?;
+    check_metadata_step(path, &map, &rows)?;
     Ok(map)
 }
 
@@ -92,22 +91,24 @@ pub fn read_map(path: &Path) -> Result<MagneticMap> {
 /// the first node off λ's lattice. Such a map would be localized with the
 /// wrong step, silently (nothing found, or nonsense). Nodes on no
 /// axis-aligned lattice (a map moved into another frame by a rotation)
-/// cannot contradict it.
-fn check_metadata_step(path: &Path, map: &MagneticMap, lines: &[u64]) -> Result<()> {
+/// cannot contradict it. The common case, every node on λ's lattice, is
+/// one pass; only a map with a node off it pays for the step detection
+/// (two sorts of the coordinates).
+fn check_metadata_step(path: &Path, map: &MagneticMap, rows: &[super::NumericRow]) -> Result<()> {
     use crate::map::lattice::{detect_step, off_lattice};
     let Some(step) = map.meta.lambda else {
-        return Ok(());
-    };
-    let Some(detected) = detect_step(map) else {
         return Ok(());
     };
     let Some(i) = off_lattice(&map.positions, step) else {
         return Ok(());
     };
+    let Some(detected) = detect_step(map) else {
+        return Ok(());
+    };
     let p = map.positions[i];
     Err(Error::parse(
         path,
-        lines[i],
+        rows[i].line,
         format!(
             "the metadata line says lambda={step}, but the nodes lie on a {detected} m \
              lattice and this one, ({}, {}, {}), is not on a {step} m lattice through the \

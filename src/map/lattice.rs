@@ -79,6 +79,12 @@ pub fn off_lattice(positions: &[Vector3<f64>], step: f64) -> Option<usize> {
     })
 }
 
+/// Whether two lattice steps are the same (within the tolerance of a
+/// coordinate on the lattice, relative to `b`).
+pub fn same_step(a: f64, b: f64) -> bool {
+    (a - b).abs() <= TOLERANCE * b
+}
+
 /// The λ to localize `map` with: the map's own step, unless `requested`
 /// (the user's explicit choice) contradicts it, which is an error naming
 /// both; `requested`, or `fallback` when neither says anything. Returns the
@@ -90,7 +96,7 @@ pub fn resolve_step(
 ) -> Result<(f64, String)> {
     match (lattice_step(map), requested) {
         (Some((step, source)), Some(r)) => {
-            if (r - step).abs() > TOLERANCE * step {
+            if !same_step(r, step) {
                 return Err(Error::param(
                     "lambda",
                     format!(

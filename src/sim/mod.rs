@@ -338,6 +338,18 @@ pub struct Simulation {
 }
 
 impl Simulation {
+    /// The query as a recording down-sampled at `lambda` (body frame =
+    /// magnetometer frame, as simulated), named "simulated query" in errors.
+    pub fn query_recording(&self, lambda: f64) -> Result<crate::recording::Recording> {
+        crate::recording::Recording::new(
+            &self.query.odometry,
+            &self.query.mag,
+            &nalgebra::UnitQuaternion::identity(),
+            lambda,
+            Path::new("simulated query"),
+        )
+    }
+
     /// Writes `dir/map.csv`, `dir/odo.tum`, `dir/mag.csv`, `dir/gt.tum`,
     /// `dir/scene.json` and, with a survey, `dir/mapping/gt.tum` and
     /// `dir/mapping/mag.csv` (each atomically), creating folders as needed.
